@@ -1,0 +1,26 @@
+# zraster: the C++ core alone (cmake -S . -B build && cmake --build build && ctest --test-dir build)
+# or, through scikit-build-core, the Python package with the core inside (pip install .).
+cmake_minimum_required(VERSION 3.18)
+project(zraster VERSION 0.1.0 LANGUAGES C CXX)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+if(SKBUILD)
+  set(_zr_tests OFF)
+else()
+  set(_zr_tests ON)
+endif()
+option(ZR_BUILD_TESTS "Build the core's own tests (ctest)" ${_zr_tests})
+if(ZR_BUILD_TESTS)
+  enable_testing()
+endif()
+
+add_subdirectory(core)
+
+if(SKBUILD)
+  # The package finds both files next to its modules through importlib.resources.
+  install(TARGETS zraster LIBRARY DESTINATION zraster)
+  install(FILES core/include/zraster.h DESTINATION zraster)
+endif()

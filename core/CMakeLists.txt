@@ -1,0 +1,39 @@
+find_package(glm REQUIRED)
+
+# The CIE 1931 colour-matching functions become a C++ initializer list at configure time.
+set(_cmf_csv ${CMAKE_CURRENT_SOURCE_DIR}/data/cie1931_2deg_1nm.csv)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${_cmf_csv})
+file(STRINGS ${_cmf_csv} _cmf_rows REGEX "^[0-9]")
+set(_cmf_inc "// Generated from core/data/cie1931_2deg_1nm.csv by core/CMakeLists.txt.\n")
+foreach(_row IN LISTS _cmf_rows)
+  string(APPEND _cmf_inc "{${_row}},\n")
+endforeach()
+file(CONFIGURE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/generated/cie1931_cmf.inc CONTENT "${_cmf_inc}")
+
+add_library(zraster SHARED
+  src/transform.cpp   # camera, model matrices, vertices to clip space
+  src/clip.cpp        # back faces, view volume, near and guard-band clipping
+  src/raster.cpp      # coverage (top-left rule) and the depth buffer
+  src/shade.cpp       # illumination model, shading modes, resolve
+  src/color.cpp       # color models
+  src/primitives.cpp  # cube, sphere, pyramid, plane
+  src/render.cpp      # zr_render: checks and the stage order
+)
+target_include_directories(zraster
+  PUBLIC include
+  PRIVATE src ${CMAKE_CURRENT_BINARY_DIR}/generated)
+target_link_libraries(zraster PRIVATE glm::glm)
+target_compile_features(zraster PRIVATE cxx_std_17)
+target_compile_definitions(zraster PRIVATE ZR_CORE_VERSION="${PROJECT_VERSION}")
+if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  target_compile_options(zraster PRIVATE -Wall -Wextra -Wpedantic)
+  # Only the zr_* functions of zraster.h are exported.
+  target_link_options(zraster PRIVATE -Wl,--version-script=${CMAKE_CURRENT_SOURCE_DIR}/zraster.map)
+endif()
+
+if(ZR_BUILD_TESTS)
+  add_executable(zraster_core_test tests/test_core.c)  # C, so the header is proven plain C
+  target_link_libraries(zraster_core_test PRIVATE zraster m)
+  set_target_properties(zraster_core_test PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON)
+  add_test(NAME core COMMAND zraster_core_test)
+endif()

@@ -1,0 +1,200 @@
+/* zraster.h — the z-buffer renderer and color models of zraster, as a plain C API.
+ *
+ * This header is the whole interface of the core and its manual. It is plain C
+ * (C99 and C++), and the part between ZR_CDEF_BEGIN and ZR_CDEF_END is fed to
+ * cffi unchanged, so it holds only typedefs, enums and prototypes.
+ *
+ * COORDINATES
+ *   World space is right-handed. The camera is glm::lookAt(eye, target, up)
+ *   and glm::perspective(fov_y, W/H, near, far) or glm::ortho(-h*W/H/2,
+ *   h*W/H/2, -h/2, h/2, near, far) with h = ortho_height: OpenGL clip space.
+ *   Window coordinates: x_w = (x_ndc + 1) * W/2, y_w = (1 - y_ndc) * H/2, so
+ *   pixel (i, j) covers [i, i+1) x [j, j+1) and row 0 is the top of the image.
+ *   Matrices are 4x4 row-major doubles (m[4*row + col]); points are columns.
+ *
+ * PIXELS
+ *   rgb8 output: H rows of W pixels of 3 bytes (R, G, B), row 0 at the top,
+ *   no padding: byte (j*W + i)*3 + c. Optional linear output: the same layout
+ *   in float, the mean of the samples' unclamped intensities before encoding.
+ *   Sampling, coverage (top-left rule), depth, lighting and encoding follow the
+ *   zraster scene format, version 1 (docs/scene-format.md in the repository).
+ *
+ * OWNERSHIP
+ *   The caller owns every buffer passed in or out; the core never keeps a
+ *   pointer past the call that received it and never frees a caller's memory.
+ *   Temporary memory of a call is freed before the call returns.
+ *
+ * ERRORS
+ *   Every function that can fail returns a zr_status and, when err is not
+ *   NULL, writes a NUL-terminated message into err->message. There is no
+ *   global error state: calls on different threads never interfere. The core
+ *   never aborts, never prints and never throws across this interface.
+ *
+ * THREADS
+ *   The core has no mutable global or static state. Any number of calls may
+ *   run at once on different threads, as long as they do not write the same
+ *   output buffers.
+ */
+#ifndef ZRASTER_H
+#define ZRASTER_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* ZR_CDEF_BEGIN */
+
+#define ZR_MAX_IMAGE_SIDE 32768
+#define ZR_MESSAGE_SIZE 256
+
+typedef enum zr_status {
+    ZR_OK = 0,
+    ZR_INVALID = 1,   /* an argument breaks the documented rules */
+    ZR_NO_MEMORY = 2, /* an allocation failed; nothing was written */
+    ZR_INTERNAL = 3   /* a bug in the core; the message says where */
+} zr_status;
+
+typedef struct zr_error {
+    int32_t status;
+    char message[256]; /* ZR_MESSAGE_SIZE */
+} zr_error;
+
+typedef enum zr_projection { ZR_PERSPECTIVE = 0, ZR_ORTHOGRAPHIC = 1 } zr_projection;
+typedef enum zr_light_type { ZR_POINT = 0, ZR_DIRECTIONAL = 1, ZR_AREA = 2 } zr_light_type;
+typedef enum zr_cull { ZR_CULL_BACK = 0, ZR_CULL_FRONT = 1, ZR_CULL_NONE = 2 } zr_cull;
+typedef enum zr_shading { ZR_SHADE_PHONG = 0, ZR_SHADE_GOURAUD = 1, ZR_SHADE_FLAT = 2 } zr_shading;
+typedef enum zr_specular { ZR_SPEC_BLINN = 0, ZR_SPEC_PHONG = 1 } zr_specular;
+typedef enum zr_encoding { ZR_ENCODE_LINEAR = 0, ZR_ENCODE_SRGB = 1 } zr_encoding;
+/* PLANE evaluates the depth plane at every sample; INCREMENTAL steps it as the
+ * lecture does: z' = z - A/C along a span, z' = z - (A*dx + B)/C to the first
+ * covered sample of the next row (dx = -1/m on a straight edge). */
+typedef enum zr_depth_mode { ZR_DEPTH_PLANE = 0, ZR_DEPTH_INCREMENTAL = 1 } zr_depth_mode;
+
+typedef struct zr_camera {
+    int32_t projection;  /* zr_projection */
+    double eye[3], target[3], up[3];
+    double fov_y_deg;    /* perspective: 0 < fov < 180 */
+    double ortho_height; /* orthographic: > 0 */
+    double near_plane, far_plane; /* 0 < near < far */
+} zr_camera;
+
+typedef struct zr_light {
+    int32_t type;        /* zr_light_type */
+    int32_t samples[2];  /* area: nu, nv >= 1 */
+    double position[3];  /* point, area (center) */
+    double direction[3]; /* directional: the way the light travels */
+    double u[3], v[3];   /* area: full edge vectors (v may be zero) */
+    double intensity[3]; /* I_l per channel */
+} zr_light;
+
+typedef struct zr_material {
+    double color[3];
+    double ka, kd, ks, ns; /* all >= 0 */
+} zr_material;
+
+/* A triangle mesh placed in the world. Triangles run counter-clockwise seen
+ * from the front. normals may be NULL: the core then uses the area-weighted
+ * average of the adjacent face normals. */
+typedef struct zr_object {
+    const double *positions;   /* n_positions x 3 */
+    const double *normals;     /* n_positions x 3, or NULL */
+    const uint32_t *triangles; /* n_triangles x 3 indices into positions */
+    uint64_t n_positions;
+    uint64_t n_triangles;
+    double matrix[16];         /* model matrix, row-major, affine, invertible */
+    zr_material material;
+} zr_object;
+
+typedef struct zr_scene {
+    int32_t width, height;  /* 1 .. ZR_MAX_IMAGE_SIDE */
+    double background[3];
+    double ambient[3];
+    zr_camera camera;
+    const zr_light *lights;
+    uint64_t n_lights;
+    const zr_object *objects;
+    uint64_t n_objects;
+    int32_t cull;       /* zr_cull */
+    int32_t shading;    /* zr_shading */
+    int32_t specular;   /* zr_specular */
+    int32_t samples;    /* 1, 4 or 16 per pixel */
+    int32_t encoding;   /* zr_encoding */
+    int32_t depth_mode; /* zr_depth_mode */
+} zr_scene;
+
+/* What one render did: counts per pipeline stage and seconds per stage. */
+typedef struct zr_stats {
+    uint64_t triangles_in;        /* triangles of all objects */
+    uint64_t objects_outside;     /* objects whose bounds miss the view volume */
+    uint64_t triangles_outside;   /* wholly outside one plane of the view volume */
+    uint64_t triangles_culled;    /* back faces (front faces with cull front) */
+    uint64_t triangles_edge_on;   /* clip-space determinant exactly 0 */
+    uint64_t triangles_clipped;   /* cut by the near plane or the guard band */
+    uint64_t triangles_rasterized;/* pieces that reached the rasterizer */
+    uint64_t fragments_tested;    /* covered samples that met the depth test */
+    uint64_t fragments_passed;    /* of those, the ones nearer than before */
+    uint64_t samples_shaded;      /* visible samples lit, each exactly once */
+    uint64_t lights_expanded;     /* point lights after expanding area lights */
+    double seconds_setup;         /* lights, matrices, vertex transform */
+    double seconds_cull_clip;     /* back faces, view volume, clipping */
+    double seconds_raster;        /* coverage and depth buffer */
+    double seconds_shade;         /* illumination of the visible samples */
+    double seconds_resolve;       /* sample averaging and encoding */
+} zr_stats;
+
+/* Render a scene. rgb8 (W*H*3 bytes) is required; linear (W*H*3 floats) and
+ * stats may be NULL. On failure the outputs are left unspecified. */
+int32_t zr_render(const zr_scene *scene, uint8_t *rgb8, float *linear,
+                  zr_stats *stats, zr_error *err);
+
+/* The built-in primitives, in object space, counter-clockwise from outside. */
+typedef enum zr_primitive {
+    ZR_CUBE = 0,    /* p[0] = edge length, centered on the origin */
+    ZR_SPHERE = 1,  /* p[0] = radius, p[1] = segments >= 3, p[2] = rings >= 2 */
+    ZR_PYRAMID = 2, /* p[0] = base edge, p[1] = height; base on y = 0 */
+    ZR_PLANE = 3    /* p[0] = edge length, on y = 0 facing +y */
+} zr_primitive;
+
+/* Two calls: with positions, normals and triangles NULL it only writes the
+ * counts; then call again with buffers of n_positions x 3 doubles (twice) and
+ * n_triangles x 3 indices. */
+int32_t zr_primitive_mesh(int32_t kind, const double params[3],
+                          double *positions, double *normals, uint32_t *triangles,
+                          uint64_t *n_positions, uint64_t *n_triangles, zr_error *err);
+
+/* Color spaces of the scene format's "Color conversion" section. */
+typedef enum zr_space {
+    ZR_RGB = 0, ZR_SRGB = 1, ZR_XYZ = 2, ZR_XYY = 3, ZR_YIQ = 4, ZR_CMY = 5,
+    ZR_CMYK = 6, ZR_HSV = 7, ZR_HLS = 8, ZR_LAB = 9,
+    ZR_WAVELENGTH = 10, /* source only, 1 component: nm in [360, 830] */
+    ZR_DOMINANT = 11,   /* target only: dominant wavelength, purity, Y */
+    ZR_SPACE_COUNT = 12
+} zr_space;
+
+/* Components per color of a space (1, 3 or 4), or 0 for an unknown space. */
+int32_t zr_space_components(int32_t space);
+
+/* Convert n colors from src to dst in double precision. in holds
+ * n * zr_space_components(src) values, out receives n * zr_space_components(dst).
+ * in and out may be the same buffer only when both spaces have 3 components. */
+int32_t zr_convert(int32_t src, int32_t dst, const double *in, uint64_t n,
+                   double *out, zr_error *err);
+
+/* The core's version, "MAJOR.MINOR.PATCH". */
+const char *zr_version(void);
+
+/* sizeof of the public structs, in this order: zr_error, zr_camera, zr_light,
+ * zr_material, zr_object, zr_scene, zr_stats; 0 past the end. Lets a binding
+ * that reads this header check that it agrees with the compiled library. */
+uint64_t zr_struct_size(int32_t index);
+
+/* ZR_CDEF_END */
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* ZRASTER_H */

@@ -1,0 +1,118 @@
+// Internal types shared by the pipeline stages. Everything a render needs lives
+// in one Frame owned by the zr_render call, so calls never share state.
+#pragma once
+
+#include "zraster.h"
+
+#include <glm/glm.hpp>
+
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace zr {
+
+using glm::dmat3;
+using glm::dmat4;
+using glm::dvec3;
+using glm::dvec4;
+
+// Thrown inside the core for bad input; zr_render turns it into ZR_INVALID.
+struct Invalid : std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
+
+// Sub-pixel precision of window coordinates: 8 bits, as D3D's 16.8 fixed point.
+constexpr int kSubpixelBits = 8;
+constexpr int64_t kSubpixel = int64_t(1) << kSubpixelBits;
+// Window coordinates stay within +-2^21 px, so edge functions fit in int64.
+constexpr double kGuardPixels = double(1 << 21);
+constexpr uint32_t kNoTriangle = 0xffffffffu;
+
+// Zero stays zero (a zero normal gets ambient light only); huge vectors do not overflow.
+dvec3 safe_normalize(dvec3 v);
+
+// ---- transform.cpp -------------------------------------------------------
+struct Camera {
+    dmat4 view, proj, view_proj;
+    dvec3 eye;
+    dvec3 to_eye;  // orthographic V: normalize(eye - target)
+    bool ortho;
+    double near_plane, far_plane;
+};
+
+Camera make_camera(const zr_camera &c, int width, int height);
+dmat4 model_matrix(const double row_major[16]);
+dmat3 normal_matrix(const dmat4 &model);
+
+// ---- shade.cpp -----------------------------------------------------------
+struct PointLight {
+    bool directional;
+    dvec3 position;   // point
+    dvec3 to_light;   // directional: normalize(-direction)
+    dvec3 intensity;
+};
+
+std::vector<PointLight> expand_lights(const zr_light *lights, uint64_t n);
+
+// ---- the per-call render state -------------------------------------------
+// A vertex as the rasterizer and the shader see it; near/guard clipping adds more.
+struct Vertex {
+    dvec4 clip;
+    dvec3 world;
+    dvec3 normal;     // world space, unit or zero
+    dvec3 color[2];   // gouraud: lit front [0] and flipped-normal back [1]
+    uint8_t lit = 0;  // bit s set when color[s] is valid
+    bool projected = false;
+    int64_t X = 0, Y = 0;  // window position in 1/kSubpixel px
+    double inv_w = 1;      // 1/w, perspective-correct weights
+    double depth = 0;      // screen-linear depth, 0 at the far plane, larger = nearer
+};
+
+struct Triangle {
+    uint32_t v[3];   // counter-clockwise in window space (y down) after setup
+    uint32_t object;
+    uint32_t face;   // index into Frame::flat_color under flat shading
+    bool back;       // a drawn back face: lit with its normal flipped
+};
+
+struct Frame {
+    const zr_scene &scene;
+    Camera camera;
+    std::vector<PointLight> lights;
+    dvec3 ambient, background;
+    int width, height;
+    int n;            // samples per pixel side: 1, 2 or 4
+    int sw, sh;       // sample grid size: width*n x height*n
+    double far_depth; // Vertex::depth of a point on the far plane
+    double guard;     // |x|, |y| <= guard * w keeps window coordinates in range
+
+    std::vector<Vertex> vertices;
+    std::vector<Triangle> triangles;
+    std::vector<dvec3> flat_color;
+    std::vector<double> depth;      // per sample, -inf where nothing was drawn
+    std::vector<uint32_t> owner;    // per sample, the nearest triangle
+    std::vector<dvec3> pixel_sum;    // per pixel, the sum of its samples' intensities
+
+    zr_stats stats{};
+
+    explicit Frame(const zr_scene &s) : scene(s) {}
+};
+
+// ---- stages, in pipeline order -------------------------------------------
+void check_scene(const zr_scene &s);                       // render.cpp
+// Appends the object's vertices to f.vertices; false when its bounds miss the view volume.
+bool transform_object(Frame &f, uint32_t object, dmat3 &normal_to_world);  // transform.cpp
+void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first_vertex,
+                          const dmat3 &normal_to_world);                   // clip.cpp
+void project_vertex(const Frame &f, Vertex &v);            // clip.cpp
+void rasterize(Frame &f);                                  // raster.cpp
+void shade_samples(Frame &f);                              // shade.cpp
+void resolve(const Frame &f, uint8_t *rgb8, float *linear);  // shade.cpp
+
+// Lighting helpers the clipper and the shader share.
+dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 position, dvec3 normal);
+dvec3 vertex_color(const Frame &f, const zr_material &m, Vertex &v, bool back);
+
+}  // namespace zr

@@ -1,0 +1,113 @@
+// Raster + depth stage: coverage of the sample grid by exact integer edge
+// functions with the top-left rule, and the depth buffer (larger = nearer).
+#include "pipeline.hpp"
+
+#include <algorithm>
+#include <limits>
+
+namespace zr {
+
+namespace {
+
+int64_t floor_div(int64_t a, int64_t b) { return a / b - ((a % b != 0) && ((a < 0) != (b < 0))); }
+int64_t ceil_div(int64_t a, int64_t b) { return -floor_div(-a, b); }
+
+// Edge a->b of a triangle wound so that its interior has E > 0 (window y down):
+// E(p) = dx*(p.y - a.y) - dy*(p.x - a.x).
+struct Edge {
+    int64_t step_x, step_y;  // change of E per sample to the right / per sample row down
+    int64_t at_origin;       // E at sample (0, 0)
+    int64_t bias;            // 0 on a top or left edge (E = 0 is covered), else -1
+};
+
+Edge make_edge(const Vertex &a, const Vertex &b, int64_t step, int64_t offset) {
+    int64_t dx = b.X - a.X, dy = b.Y - a.Y;
+    bool top = dy == 0 && dx > 0;  // horizontal, the triangle below it
+    bool left = dy < 0;            // the triangle to its right
+    Edge e;
+    e.step_x = -dy * step;
+    e.step_y = dx * step;
+    e.at_origin = dx * (offset - a.Y) - dy * (offset - a.X);
+    e.bias = (top || left) ? 0 : -1;
+    return e;
+}
+
+void raster_triangle(Frame &f, uint32_t t) {
+    Triangle &tri = f.triangles[t];
+    const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
+    f.stats.triangles_rasterized++;
+    int64_t area = (v[1]->X - v[0]->X) * (v[2]->Y - v[0]->Y) -
+                   (v[1]->Y - v[0]->Y) * (v[2]->X - v[0]->X);
+    if (area == 0) return;  // collapsed onto a line by snapping: covers no sample
+    if (area < 0) {
+        std::swap(tri.v[1], tri.v[2]);
+        std::swap(v[1], v[2]);
+        area = -area;
+    }
+    const int64_t step = kSubpixel / f.n, offset = step / 2;
+    int64_t lo_x = std::min({v[0]->X, v[1]->X, v[2]->X}), hi_x = std::max({v[0]->X, v[1]->X, v[2]->X});
+    int64_t lo_y = std::min({v[0]->Y, v[1]->Y, v[2]->Y}), hi_y = std::max({v[0]->Y, v[1]->Y, v[2]->Y});
+    int64_t k0 = std::max<int64_t>(0, ceil_div(lo_x - offset, step));
+    int64_t k1 = std::min<int64_t>(f.sw - 1, floor_div(hi_x - offset, step));
+    int64_t r0 = std::max<int64_t>(0, ceil_div(lo_y - offset, step));
+    int64_t r1 = std::min<int64_t>(f.sh - 1, floor_div(hi_y - offset, step));
+    if (k0 > k1 || r0 > r1) return;
+
+    // Edge i is opposite vertex i, so E_i / area is vertex i's barycentric weight.
+    const Edge e[3] = {make_edge(*v[1], *v[2], step, offset), make_edge(*v[2], *v[0], step, offset),
+                       make_edge(*v[0], *v[1], step, offset)};
+    const double inv_area = 1.0 / double(area);
+    const double q[3] = {v[0]->depth, v[1]->depth, v[2]->depth};
+    // The depth plane A x + B y + C q + D = 0 per sample step: -A/C and -B/C.
+    const double dq_dx = (q[0] * e[0].step_x + q[1] * e[1].step_x + q[2] * e[2].step_x) * inv_area;
+    const double dq_dy = (q[0] * e[0].step_y + q[1] * e[1].step_y + q[2] * e[2].step_y) * inv_area;
+    const bool incremental = f.scene.depth_mode == ZR_DEPTH_INCREMENTAL;
+
+    bool have_start = false;  // incremental: depth at the previous row's first covered sample
+    int64_t start_k = 0, start_r = 0;
+    double start_q = 0;
+    for (int64_t r = r0; r <= r1; ++r) {
+        int64_t E[3];
+        for (int i = 0; i < 3; ++i) E[i] = e[i].at_origin + e[i].step_y * r + e[i].step_x * k0;
+        bool in_span = false;
+        double depth = 0;
+        for (int64_t k = k0; k <= k1; ++k) {
+            if (((E[0] + e[0].bias) | (E[1] + e[1].bias) | (E[2] + e[2].bias)) >= 0) {
+                if (!incremental) {
+                    depth = (double(E[0]) * q[0] + double(E[1]) * q[1] + double(E[2]) * q[2]) * inv_area;
+                } else if (in_span) {
+                    depth += dq_dx;  // z' = z - A/C, as dq_dx = -A/C
+                } else {
+                    // First sample of the span: down the edge, z' = z - (A dx + B dy)/C.
+                    depth = have_start ? start_q + dq_dx * double(k - start_k) + dq_dy * double(r - start_r)
+                                       : (double(E[0]) * q[0] + double(E[1]) * q[1] +
+                                          double(E[2]) * q[2]) * inv_area;
+                    have_start = true;
+                    start_k = k, start_r = r, start_q = depth;
+                }
+                in_span = true;
+                size_t s = size_t(r) * size_t(f.sw) + size_t(k);
+                f.stats.fragments_tested++;
+                if (depth >= 0 && depth > f.depth[s]) {  // strict: ties keep the earlier triangle
+                    f.depth[s] = depth;
+                    f.owner[s] = t;
+                    f.stats.fragments_passed++;
+                }
+            } else if (in_span) {
+                break;  // a convex triangle covers one run per row
+            }
+            for (int i = 0; i < 3; ++i) E[i] += e[i].step_x;
+        }
+    }
+}
+
+}  // namespace
+
+void rasterize(Frame &f) {
+    size_t samples = size_t(f.sw) * size_t(f.sh);
+    f.depth.assign(samples, -std::numeric_limits<double>::infinity());
+    f.owner.assign(samples, kNoTriangle);
+    for (uint32_t t = 0; t < f.triangles.size(); ++t) raster_triangle(f, t);
+}
+
+}  // namespace zr

@@ -1,0 +1,178 @@
+// zr_render: checks the scene, then runs the stages in the lecture's order:
+// transform, back-face detection and clipping, z-buffer rasterization, shading.
+#include "pipeline.hpp"
+#include "status.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <string>
+
+namespace zr {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point &start) {
+    Clock::time_point now = Clock::now();
+    double s = std::chrono::duration<double>(now - start).count();
+    start = now;
+    return s;
+}
+
+bool finite(const double *v, size_t n) {
+    for (size_t i = 0; i < n; ++i)
+        if (!std::isfinite(v[i])) return false;
+    return true;
+}
+
+void require(bool ok, const std::string &message) {
+    if (!ok) throw Invalid(message);
+}
+
+void check_camera(const zr_camera &c) {
+    require(c.projection == ZR_PERSPECTIVE || c.projection == ZR_ORTHOGRAPHIC,
+            "camera.projection: unknown value " + std::to_string(c.projection));
+    require(finite(c.eye, 3) && finite(c.target, 3) && finite(c.up, 3),
+            "camera: eye, target and up must be finite");
+    require(std::isfinite(c.near_plane) && std::isfinite(c.far_plane) && c.near_plane > 0 &&
+                c.far_plane > c.near_plane,
+            "camera: need 0 < near < far");
+    if (c.projection == ZR_PERSPECTIVE)
+        require(c.fov_y_deg > 0 && c.fov_y_deg < 180, "camera.fov_y_deg: need 0 < fov < 180");
+    else
+        require(c.ortho_height > 0 && std::isfinite(c.ortho_height),
+                "camera.ortho_height: must be > 0");
+}
+
+void check_light(const zr_light &l, uint64_t i) {
+    std::string at = "lights[" + std::to_string(i) + "]";
+    require(l.type == ZR_POINT || l.type == ZR_DIRECTIONAL || l.type == ZR_AREA,
+            at + ".type: unknown value " + std::to_string(l.type));
+    require(finite(l.position, 3) && finite(l.direction, 3) && finite(l.u, 3) &&
+                finite(l.v, 3) && finite(l.intensity, 3),
+            at + ": values must be finite");
+    if (l.type == ZR_DIRECTIONAL)
+        require(l.direction[0] != 0 || l.direction[1] != 0 || l.direction[2] != 0,
+                at + ".direction: must not be zero");
+    if (l.type == ZR_AREA)
+        require(l.samples[0] >= 1 && l.samples[1] >= 1 && l.samples[0] <= 1024 &&
+                    l.samples[1] <= 1024,
+                at + ".samples: each must be 1 .. 1024");
+}
+
+void check_object(const zr_object &o, uint64_t i) {
+    std::string at = "objects[" + std::to_string(i) + "]";
+    require(o.n_positions == 0 || o.positions, at + ".positions: NULL");
+    require(o.n_triangles == 0 || o.triangles, at + ".triangles: NULL");
+    require(o.n_positions < (uint64_t(1) << 31), at + ".positions: too many");
+    require(finite(o.positions, 3 * o.n_positions), at + ".positions: values must be finite");
+    require(!o.normals || finite(o.normals, 3 * o.n_positions),
+            at + ".normals: values must be finite");
+    for (uint64_t t = 0; t < 3 * o.n_triangles; ++t)
+        require(o.triangles[t] < o.n_positions,
+                at + ".triangles[" + std::to_string(t / 3) + "]: index " +
+                    std::to_string(o.triangles[t]) + " out of range (" +
+                    std::to_string(o.n_positions) + " positions)");
+    require(finite(o.matrix, 16), at + ".matrix: values must be finite");
+    require(o.matrix[12] == 0 && o.matrix[13] == 0 && o.matrix[14] == 0 && o.matrix[15] == 1,
+            at + ".matrix: last row must be [0, 0, 0, 1] (affine)");
+    const zr_material &m = o.material;
+    require(finite(m.color, 3) && std::isfinite(m.ka) && std::isfinite(m.kd) &&
+                std::isfinite(m.ks) && std::isfinite(m.ns),
+            at + ".material: values must be finite");
+    require(m.color[0] >= 0 && m.color[1] >= 0 && m.color[2] >= 0 && m.ka >= 0 && m.kd >= 0 &&
+                m.ks >= 0 && m.ns >= 0,
+            at + ".material: values must be >= 0");
+}
+
+}  // namespace
+
+void check_scene(const zr_scene &s) {
+    require(s.width >= 1 && s.width <= ZR_MAX_IMAGE_SIDE && s.height >= 1 &&
+                s.height <= ZR_MAX_IMAGE_SIDE,
+            "width, height: must be 1 .. " + std::to_string(ZR_MAX_IMAGE_SIDE));
+    require(s.samples == 1 || s.samples == 4 || s.samples == 16, "render.samples: must be 1, 4 or 16");
+    require(s.cull >= ZR_CULL_BACK && s.cull <= ZR_CULL_NONE, "render.cull: unknown value");
+    require(s.shading >= ZR_SHADE_PHONG && s.shading <= ZR_SHADE_FLAT, "render.shading: unknown value");
+    require(s.specular == ZR_SPEC_BLINN || s.specular == ZR_SPEC_PHONG, "render.specular: unknown value");
+    require(s.encoding == ZR_ENCODE_LINEAR || s.encoding == ZR_ENCODE_SRGB, "render.encoding: unknown value");
+    require(s.depth_mode == ZR_DEPTH_PLANE || s.depth_mode == ZR_DEPTH_INCREMENTAL,
+            "render.depth: unknown value");
+    require(finite(s.background, 3) && finite(s.ambient, 3), "background, ambient: must be finite");
+    check_camera(s.camera);
+    require(s.n_lights == 0 || s.lights, "lights: NULL");
+    require(s.n_objects == 0 || s.objects, "objects: NULL");
+    for (uint64_t i = 0; i < s.n_lights; ++i) check_light(s.lights[i], i);
+    uint64_t positions = 0;
+    for (uint64_t i = 0; i < s.n_objects; ++i) {
+        check_object(s.objects[i], i);
+        positions += s.objects[i].n_positions;
+    }
+    require(positions < (uint64_t(1) << 31), "objects: more than 2^31 positions in all");
+}
+
+}  // namespace zr
+
+extern "C" int32_t zr_render(const zr_scene *scene, uint8_t *rgb8, float *linear,
+                             zr_stats *stats, zr_error *err) {
+    return zr::guarded(err, [&] {
+        if (!scene) throw zr::Invalid("scene: NULL");
+        if (!rgb8) throw zr::Invalid("rgb8: NULL");
+        zr::check_scene(*scene);
+        zr::Clock::time_point clock = zr::Clock::now();
+        zr::Frame f(*scene);
+        f.width = scene->width;
+        f.height = scene->height;
+        f.n = scene->samples == 16 ? 4 : scene->samples == 4 ? 2 : 1;
+        f.sw = f.width * f.n;
+        f.sh = f.height * f.n;
+        f.guard = double((1 << 22) / std::max(f.width, f.height) - 1);
+        f.camera = zr::make_camera(scene->camera, f.width, f.height);
+        f.lights = zr::expand_lights(scene->lights, scene->n_lights);
+        f.ambient = zr::dvec3(scene->ambient[0], scene->ambient[1], scene->ambient[2]);
+        f.background = zr::dvec3(scene->background[0], scene->background[1], scene->background[2]);
+        f.stats.lights_expanded = f.lights.size();
+
+        double setup = 0, cull = 0;
+        for (uint64_t i = 0; i < scene->n_objects; ++i) {
+            const zr_object &o = scene->objects[i];
+            f.stats.triangles_in += o.n_triangles;
+            uint32_t first = uint32_t(f.vertices.size());
+            zr::dmat3 normal_to_world;
+            bool visible = zr::transform_object(f, uint32_t(i), normal_to_world);
+            setup += zr::seconds_since(clock);
+            if (!visible) {
+                f.stats.objects_outside++;
+                f.stats.triangles_outside += o.n_triangles;
+                continue;
+            }
+            zr::cull_and_clip_object(f, uint32_t(i), first, normal_to_world);
+            cull += zr::seconds_since(clock);
+        }
+        f.stats.seconds_setup = setup;
+        f.stats.seconds_cull_clip = cull;
+        zr::rasterize(f);
+        f.stats.seconds_raster = zr::seconds_since(clock);
+        zr::shade_samples(f);
+        f.stats.seconds_shade = zr::seconds_since(clock);
+        zr::resolve(f, rgb8, linear);
+        f.stats.seconds_resolve = zr::seconds_since(clock);
+        if (stats) *stats = f.stats;
+    });
+}
+
+extern "C" const char *zr_version(void) { return ZR_CORE_VERSION; }
+
+extern "C" uint64_t zr_struct_size(int32_t index) {
+    switch (index) {
+        case 0: return sizeof(zr_error);
+        case 1: return sizeof(zr_camera);
+        case 2: return sizeof(zr_light);
+        case 3: return sizeof(zr_material);
+        case 4: return sizeof(zr_object);
+        case 5: return sizeof(zr_scene);
+        case 6: return sizeof(zr_stats);
+        default: return 0;
+    }
+}

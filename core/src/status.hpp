@@ -1,0 +1,39 @@
+// The C boundary: every entry point runs its body through guarded(), so no
+// exception crosses into C and every failure becomes a status and a message.
+#pragma once
+
+#include "pipeline.hpp"
+
+#include <cstdio>
+#include <new>
+#include <stdexcept>
+
+namespace zr {
+
+inline int32_t report(zr_error *err, int32_t status, const char *message) {
+    if (err) {
+        err->status = status;
+        std::snprintf(err->message, sizeof err->message, "%s", message);
+    }
+    return status;
+}
+
+template <class Body>
+int32_t guarded(zr_error *err, Body &&body) {
+    try {
+        body();
+        return report(err, ZR_OK, "");
+    } catch (const Invalid &e) {
+        return report(err, ZR_INVALID, e.what());
+    } catch (const std::bad_alloc &) {
+        return report(err, ZR_NO_MEMORY, "out of memory");
+    } catch (const std::length_error &) {
+        return report(err, ZR_NO_MEMORY, "out of memory");
+    } catch (const std::exception &e) {
+        return report(err, ZR_INTERNAL, e.what());
+    } catch (...) {
+        return report(err, ZR_INTERNAL, "unknown exception");
+    }
+}
+
+}  // namespace zr

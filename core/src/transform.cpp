@@ -1,0 +1,122 @@
+// Transform stage: camera and model matrices, vertices to world and clip space.
+#include "pipeline.hpp"
+
+#include <glm/gtc/matrix_transform.hpp>
+
+#include <algorithm>
+#include <cmath>
+
+namespace zr {
+
+dvec3 safe_normalize(dvec3 v) {
+    double m = std::max({std::fabs(v.x), std::fabs(v.y), std::fabs(v.z)});
+    if (!(m > 0) || !std::isfinite(m)) return dvec3(0);
+    v /= m;  // scale first so the length neither overflows nor underflows
+    return v / std::sqrt(glm::dot(v, v));
+}
+
+Camera make_camera(const zr_camera &c, int width, int height) {
+    Camera cam;
+    dvec3 eye(c.eye[0], c.eye[1], c.eye[2]);
+    dvec3 target(c.target[0], c.target[1], c.target[2]);
+    dvec3 up(c.up[0], c.up[1], c.up[2]);
+    dvec3 forward = target - eye;
+    if (forward == dvec3(0)) throw Invalid("camera: eye equals target");
+    if (glm::cross(up, forward) == dvec3(0))
+        throw Invalid("camera.up: parallel to the view direction (or zero)");
+    double aspect = double(width) / double(height);
+    cam.eye = eye;
+    cam.to_eye = safe_normalize(eye - target);
+    cam.ortho = c.projection == ZR_ORTHOGRAPHIC;
+    cam.near_plane = c.near_plane;
+    cam.far_plane = c.far_plane;
+    cam.view = glm::lookAt(eye, target, up);
+    if (cam.ortho) {
+        double h = c.ortho_height / 2, w = h * aspect;
+        cam.proj = glm::ortho(-w, w, -h, h, c.near_plane, c.far_plane);
+    } else {
+        cam.proj = glm::perspective(glm::radians(c.fov_y_deg), aspect, c.near_plane, c.far_plane);
+    }
+    cam.view_proj = cam.proj * cam.view;
+    return cam;
+}
+
+dmat4 model_matrix(const double m[16]) {
+    dmat4 out;  // glm is column-major: out[col][row]
+    for (int r = 0; r < 4; ++r)
+        for (int c = 0; c < 4; ++c) out[c][r] = m[4 * r + c];
+    return out;
+}
+
+dmat3 normal_matrix(const dmat4 &model) {
+    dmat3 linear(model);
+    double det = glm::determinant(linear);
+    if (!(det != 0) || !std::isfinite(det)) throw Invalid("transform: matrix is not invertible");
+    return glm::transpose(glm::inverse(linear));
+}
+
+namespace {
+
+// A plane of the view volume that all eight corners of the bounds lie beyond.
+bool bounds_outside(const dmat4 &to_clip, dvec3 lo, dvec3 hi) {
+    unsigned all = 0x3f;
+    for (int i = 0; i < 8; ++i) {
+        dvec3 p((i & 1) ? hi.x : lo.x, (i & 2) ? hi.y : lo.y, (i & 4) ? hi.z : lo.z);
+        dvec4 c = to_clip * dvec4(p, 1);
+        unsigned out = (c.x > c.w) | (c.x < -c.w) << 1 | (c.y > c.w) << 2 |
+                       (c.y < -c.w) << 3 | (c.z > c.w) << 4 | (c.z < -c.w) << 5;
+        all &= out;
+    }
+    return all != 0;
+}
+
+// Area-weighted vertex normals: the sum of the adjacent faces' cross products.
+std::vector<dvec3> face_weighted_normals(const zr_object &o) {
+    std::vector<dvec3> n(o.n_positions, dvec3(0));
+    const double *p = o.positions;
+    for (uint64_t t = 0; t < o.n_triangles; ++t) {
+        const uint32_t *tri = o.triangles + 3 * t;
+        dvec3 a(p[3 * tri[0]], p[3 * tri[0] + 1], p[3 * tri[0] + 2]);
+        dvec3 b(p[3 * tri[1]], p[3 * tri[1] + 1], p[3 * tri[1] + 2]);
+        dvec3 c(p[3 * tri[2]], p[3 * tri[2] + 1], p[3 * tri[2] + 2]);
+        dvec3 face = glm::cross(b - a, c - a);
+        for (int k = 0; k < 3; ++k) n[tri[k]] += face;
+    }
+    return n;
+}
+
+}  // namespace
+
+bool transform_object(Frame &f, uint32_t index, dmat3 &normal_to_world) {
+    const zr_object &o = f.scene.objects[index];
+    dmat4 model = model_matrix(o.matrix);
+    normal_to_world = normal_matrix(model);
+    dmat4 to_clip = f.camera.view_proj * model;
+    if (o.n_positions == 0) return false;
+
+    dvec3 lo(o.positions[0], o.positions[1], o.positions[2]), hi = lo;
+    for (uint64_t i = 1; i < o.n_positions; ++i) {
+        dvec3 p(o.positions[3 * i], o.positions[3 * i + 1], o.positions[3 * i + 2]);
+        lo = glm::min(lo, p);
+        hi = glm::max(hi, p);
+    }
+    if (bounds_outside(to_clip, lo, hi)) return false;
+
+    std::vector<dvec3> derived;
+    if (!o.normals) derived = face_weighted_normals(o);
+    const dmat4 &view_proj = f.camera.view_proj;
+    f.vertices.reserve(f.vertices.size() + o.n_positions);
+    for (uint64_t i = 0; i < o.n_positions; ++i) {
+        Vertex v;
+        dvec3 p(o.positions[3 * i], o.positions[3 * i + 1], o.positions[3 * i + 2]);
+        v.world = dvec3(model * dvec4(p, 1));
+        v.clip = view_proj * dvec4(v.world, 1);
+        dvec3 n = o.normals ? dvec3(o.normals[3 * i], o.normals[3 * i + 1], o.normals[3 * i + 2])
+                            : derived[i];
+        v.normal = safe_normalize(normal_to_world * n);
+        f.vertices.push_back(v);
+    }
+    return true;
+}
+
+}  // namespace zr

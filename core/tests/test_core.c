@@ -1,0 +1,115 @@
+/* The core on its own, through the plain C header: ctest runs this. */
+#include "zraster.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static int failures = 0;
+#define CHECK(cond)                                                       \
+    do {                                                                  \
+        if (!(cond)) {                                                    \
+            fprintf(stderr, "%s:%d: check failed: %s\n", __FILE__, __LINE__, #cond); \
+            failures++;                                                   \
+        }                                                                 \
+    } while (0)
+
+static const double identity[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+
+/* A quad of two triangles filling the orthographic view exactly. */
+static const double quad_positions[] = {-1, -1, 0, 1, -1, 0, 1, 1, 0, -1, 1, 0};
+static const uint32_t quad_triangles[] = {0, 1, 2, 0, 2, 3};
+
+static zr_scene quad_scene(zr_object *object, int width, int height) {
+    zr_scene s;
+    memset(&s, 0, sizeof s);
+    memset(object, 0, sizeof *object);
+    object->positions = quad_positions;
+    object->triangles = quad_triangles;
+    object->n_positions = 4;
+    object->n_triangles = 2;
+    memcpy(object->matrix, identity, sizeof identity);
+    object->material.color[0] = object->material.color[1] = object->material.color[2] = 1;
+    object->material.ka = 1;
+    s.width = width;
+    s.height = height;
+    s.ambient[0] = 0.5, s.ambient[1] = 0.25, s.ambient[2] = 1;
+    s.camera.projection = ZR_ORTHOGRAPHIC;
+    s.camera.eye[2] = 5;
+    s.camera.up[1] = 1;
+    s.camera.ortho_height = 2;
+    s.camera.near_plane = 0.1;
+    s.camera.far_plane = 100;
+    s.objects = object;
+    s.n_objects = 1;
+    s.samples = 1;
+    return s;
+}
+
+static void test_struct_sizes(void) {
+    const size_t sizes[] = {sizeof(zr_error), sizeof(zr_camera), sizeof(zr_light), sizeof(zr_material),
+                            sizeof(zr_object), sizeof(zr_scene), sizeof(zr_stats)};
+    for (int i = 0; i < 7; ++i) CHECK(zr_struct_size(i) == sizes[i]);
+    CHECK(zr_struct_size(7) == 0);
+    CHECK(strlen(zr_version()) >= 5);
+}
+
+/* Orthographic view of width 2 * W/H: make it square so the quad fills it. */
+static void test_quad_covers_every_pixel_once(void) {
+    zr_object object;
+    zr_scene s = quad_scene(&object, 37, 37);
+    uint8_t *rgb = malloc(37 * 37 * 3);
+    zr_stats stats;
+    zr_error err;
+    CHECK(zr_render(&s, rgb, NULL, &stats, &err) == ZR_OK);
+    CHECK(stats.fragments_tested == 37 * 37);
+    CHECK(stats.samples_shaded == 37 * 37);
+    CHECK(rgb[0] == 128 && rgb[1] == 64 && rgb[2] == 255); /* floor(255 I + 1/2) */
+    free(rgb);
+}
+
+static void test_bad_input_is_reported_not_fatal(void) {
+    zr_object object;
+    zr_scene s = quad_scene(&object, 8, 8);
+    uint8_t rgb[8 * 8 * 3];
+    zr_error err;
+    uint32_t bad[] = {0, 1, 9};
+    object.triangles = bad;
+    object.n_triangles = 1;
+    CHECK(zr_render(&s, rgb, NULL, NULL, &err) == ZR_INVALID);
+    CHECK(strstr(err.message, "objects[0].triangles[0]: index 9 out of range (4 positions)") != NULL);
+    CHECK(zr_render(NULL, rgb, NULL, NULL, &err) == ZR_INVALID);
+    s = quad_scene(&object, 0, 8);
+    CHECK(zr_render(&s, rgb, NULL, NULL, &err) == ZR_INVALID);
+    CHECK(strstr(err.message, "width") != NULL);
+    s = quad_scene(&object, 8, 8);
+    s.camera.eye[2] = 0; /* eye = target */
+    CHECK(zr_render(&s, rgb, NULL, NULL, NULL) == ZR_INVALID);
+}
+
+static void test_convert_white_to_yiq(void) {
+    double white[3] = {1, 1, 1}, yiq[3];
+    zr_error err;
+    CHECK(zr_convert(ZR_RGB, ZR_YIQ, white, 1, yiq, &err) == ZR_OK);
+    CHECK(fabs(yiq[0] - 1) < 1e-12 && fabs(yiq[1]) < 1e-12 && fabs(yiq[2]) < 1e-12);
+    CHECK(zr_convert(99, ZR_YIQ, white, 1, yiq, &err) == ZR_INVALID);
+}
+
+static void test_sphere_counts(void) {
+    double p[3] = {1, 8, 4};
+    uint64_t np = 0, nt = 0;
+    CHECK(zr_primitive_mesh(ZR_SPHERE, p, NULL, NULL, NULL, &np, &nt, NULL) == ZR_OK);
+    CHECK(np == 2 + 3 * 8 && nt == 2 * 8 + 2 * 2 * 8);
+}
+
+int main(void) {
+    test_struct_sizes();
+    test_quad_covers_every_pixel_once();
+    test_bad_input_is_reported_not_fatal();
+    test_convert_white_to_yiq();
+    test_sphere_counts();
+    if (failures) fprintf(stderr, "%d check(s) failed\n", failures);
+    else printf("core tests passed\n");
+    return failures ? 1 : 0;
+}

@@ -1,0 +1,31 @@
+"""zraster: a small, exact z-buffer renderer and color converter around a C++ core.
+
+    import zraster
+    image = zraster.render({"width": 64, "height": 48, "objects": [...]})   # (48, 64, 3) uint8
+    png = zraster.render_png("scene.json")
+    yiq = zraster.convert([1, 0, 0], "rgb", "yiq")
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version as _version
+
+from ._core import CORE_VERSION, CoreError
+from .color import SPACES, convert
+from .image import decode, encode
+from .render import RenderResult, Stats, render, render_result
+from .scene import Scene, SceneError, load
+
+try:
+    __version__ = _version("zraster")
+except PackageNotFoundError:  # running from a source tree without installing
+    __version__ = CORE_VERSION
+
+
+def render_png(scene) -> bytes:
+    """The scene rendered and encoded as PNG by OpenImageIO."""
+    return encode(render(scene), "png")
+
+
+__all__ = ["CORE_VERSION", "CoreError", "RenderResult", "SPACES", "Scene", "SceneError", "Stats",
+           "convert", "decode", "encode", "load", "render", "render_png", "render_result"]

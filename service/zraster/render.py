@@ -1,0 +1,121 @@
+"""Rendering: a validated Scene packed into the core's structs, zero copy for arrays."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from . import _core
+from .scene import Scene, SceneError, load
+
+_PROJECTION = {"perspective": 0, "orthographic": 1}
+_LIGHT = {"point": 0, "directional": 1, "area": 2}
+_CULL = {"back": 0, "front": 1, "none": 2}
+_SHADING = {"phong": 0, "gouraud": 1, "flat": 2}
+_SPECULAR = {"blinn": 0, "phong": 1}
+_ENCODING = {"linear": 0, "srgb": 1}
+_DEPTH = {"plane": 0, "incremental": 1}
+
+
+@dataclass(frozen=True)
+class Stats:
+    """What one render did, stage by stage (see zr_stats in zraster.h)."""
+
+    triangles_in: int
+    objects_outside: int
+    triangles_outside: int
+    triangles_culled: int
+    triangles_edge_on: int
+    triangles_clipped: int
+    triangles_rasterized: int
+    fragments_tested: int
+    fragments_passed: int
+    samples_shaded: int
+    lights_expanded: int
+    seconds_setup: float
+    seconds_cull_clip: float
+    seconds_raster: float
+    seconds_shade: float
+    seconds_resolve: float
+
+    def as_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True, eq=False)
+class RenderResult:
+    image: np.ndarray  # (H, W, 3) uint8, row 0 at the top
+    linear: np.ndarray | None  # (H, W, 3) float32 mean sample intensity, unclamped
+    stats: Stats
+
+
+def _pack(scene: Scene, keep: list):
+    """The zr_scene for a Scene; keep holds every buffer the structs point into."""
+    ffi = _core.ffi
+    s = ffi.new("zr_scene *")
+    keep.append(s)
+    s.width, s.height = scene.width, scene.height
+    s.background = list(scene.background)
+    s.ambient = list(scene.ambient)
+    c = scene.camera
+    s.camera.projection = _PROJECTION[c.projection]
+    s.camera.eye, s.camera.target, s.camera.up = list(c.eye), list(c.target), list(c.up)
+    s.camera.fov_y_deg, s.camera.ortho_height = c.fov_y_deg, c.ortho_height
+    s.camera.near_plane, s.camera.far_plane = c.near, c.far
+
+    lights = ffi.new("zr_light[]", max(1, len(scene.lights)))
+    keep.append(lights)
+    for dst, l in zip(lights, scene.lights):
+        dst.type = _LIGHT[l.type]
+        dst.samples = list(l.samples)
+        dst.position, dst.direction = list(l.position), list(l.direction)
+        dst.u, dst.v, dst.intensity = list(l.u), list(l.v), list(l.intensity)
+    s.lights, s.n_lights = lights, len(scene.lights)
+
+    objects = ffi.new("zr_object[]", max(1, len(scene.objects)))
+    keep.append(objects)
+    for dst, o in zip(objects, scene.objects):
+        dst.positions = ffi.from_buffer("double[]", o.positions)
+        dst.triangles = ffi.from_buffer("uint32_t[]", o.triangles)
+        dst.normals = ffi.NULL if o.normals is None else ffi.from_buffer("double[]", o.normals)
+        keep.extend((dst.positions, dst.triangles, dst.normals))
+        dst.n_positions, dst.n_triangles = len(o.positions), len(o.triangles)
+        dst.matrix = o.matrix.ravel().tolist()
+        m = o.material
+        dst.material.color = list(m.color)
+        dst.material.ka, dst.material.kd, dst.material.ks, dst.material.ns = m.ka, m.kd, m.ks, m.ns
+    s.objects, s.n_objects = objects, len(scene.objects)
+
+    r = scene.render
+    s.cull, s.shading, s.specular = _CULL[r.cull], _SHADING[r.shading], _SPECULAR[r.specular]
+    s.samples, s.encoding, s.depth_mode = r.samples, _ENCODING[r.encoding], _DEPTH[r.depth]
+    return s
+
+
+def render_result(scene, *, linear: bool = False) -> RenderResult:
+    """Render and return the image, optionally the linear float image, and the stats.
+
+    The GIL is released while the core runs, so threads render in parallel.
+    """
+    scene = load(scene)
+    ffi, lib = _core.ffi, _core.lib
+    keep: list = []
+    packed = _pack(scene, keep)
+    image = np.empty((scene.height, scene.width, 3), dtype=np.uint8)
+    hdr = np.empty((scene.height, scene.width, 3), dtype=np.float32) if linear else None
+    stats = ffi.new("zr_stats *")
+    err = ffi.new("zr_error *")
+    status = lib.zr_render(packed, ffi.from_buffer("uint8_t[]", image, require_writable=True),
+                           ffi.NULL if hdr is None else ffi.from_buffer("float[]", hdr, require_writable=True),
+                           stats, err)
+    try:
+        _core.check(status, err)
+    except ValueError as e:  # a rule only the core can check, e.g. numerically parallel up
+        raise SceneError(str(e)) from None
+    return RenderResult(image, hdr, Stats(**{f.name: getattr(stats, f.name) for f in fields(Stats)}))
+
+
+def render(scene) -> np.ndarray:
+    """The scene as an (H, W, 3) uint8 RGB array, row 0 at the top."""
+    return render_result(scene).image

@@ -1,0 +1,506 @@
+"""The scene model: the one place where a scene document is checked and converted.
+
+``load`` takes a dict, JSON text or bytes, a path to a ``.json`` file or a ``Scene``
+and returns a ``Scene`` whose arrays are ready for the core, so a scene rendered many
+times is parsed once. Anything that breaks the scene format raises ``SceneError``, a
+``ValueError`` whose message starts with the JSON path of the culprit, e.g.
+``objects[2].mesh.triangles[17]: index 40 out of range (30 positions)``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from . import _core
+
+MAX_SIDE = 32768  # ZR_MAX_IMAGE_SIDE
+
+
+class SceneError(ValueError):
+    """A scene that breaks the scene format; the message names the JSON path."""
+
+
+@dataclass(frozen=True)
+class Camera:
+    projection: str = "perspective"
+    eye: tuple[float, float, float] = (0.0, 0.0, 5.0)
+    target: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    up: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    fov_y_deg: float = 45.0
+    ortho_height: float = 2.0
+    near: float = 0.1
+    far: float = 100.0
+
+
+@dataclass(frozen=True)
+class Light:
+    type: str
+    intensity: tuple[float, float, float]
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    direction: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    u: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    v: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    samples: tuple[int, int] = (4, 4)
+
+
+@dataclass(frozen=True)
+class Material:
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    ka: float = 0.1
+    kd: float = 0.7
+    ks: float = 0.2
+    ns: float = 32.0
+
+
+@dataclass(frozen=True, eq=False)
+class Object:
+    """A mesh in the world: float64 (N, 3) positions, optional normals, uint32 (M, 3)
+    triangles, the row-major 4x4 model matrix and the material."""
+
+    positions: np.ndarray
+    triangles: np.ndarray
+    normals: np.ndarray | None
+    matrix: np.ndarray
+    material: Material
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    cull: str = "back"
+    shading: str = "phong"
+    specular: str = "blinn"
+    samples: int = 1
+    encoding: str = "linear"
+    depth: str = "plane"  # zraster's addition: "plane" or the lecture's "incremental"
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    width: int = 512
+    height: int = 512
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    camera: Camera = field(default_factory=Camera)
+    ambient: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    lights: tuple[Light, ...] = ()
+    objects: tuple[Object, ...] = ()
+    render: RenderOptions = field(default_factory=RenderOptions)
+
+    @property
+    def triangle_count(self) -> int:
+        return sum(len(o.triangles) for o in self.objects)
+
+
+# ---- reading the document ------------------------------------------------------
+
+def _reject_constant(name: str):
+    raise SceneError(f"scene: {name} is not a number in JSON")
+
+
+def _unique_keys(pairs):
+    out = {}
+    for key, value in pairs:
+        if key in out:
+            raise SceneError(f"scene: duplicate key {key!r}")
+        out[key] = value
+    return out
+
+
+def parse_json(text: str | bytes) -> Any:
+    """JSON as the scene format reads it: no NaN or Infinity, no duplicate keys."""
+    try:
+        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique_keys)
+    except json.JSONDecodeError as e:
+        raise SceneError(f"scene: invalid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    except UnicodeDecodeError as e:
+        raise SceneError(f"scene: not UTF-8 ({e.reason} at byte {e.start})") from None
+    except RecursionError:
+        raise SceneError("scene: JSON nested too deeply") from None
+
+
+def load(doc: Any) -> Scene:
+    """Validate a scene document once and convert it for the core."""
+    if isinstance(doc, Scene):
+        return doc
+    may_hold_booleans = True
+    if isinstance(doc, (bytes, bytearray, memoryview)):
+        data = bytes(doc)
+        may_hold_booleans = b"true" in data or b"false" in data
+        doc = parse_json(data)
+    elif isinstance(doc, str) and doc.lstrip().startswith("{"):
+        may_hold_booleans = "true" in doc or "false" in doc
+        doc = parse_json(doc)
+    elif isinstance(doc, (str, os.PathLike)):
+        path = Path(doc)
+        try:
+            data = path.read_bytes()
+        except OSError as e:
+            raise SceneError(f"scene: cannot read {path}: {e.strerror}") from None
+        may_hold_booleans = b"true" in data or b"false" in data
+        doc = parse_json(data)
+    return _Reader(may_hold_booleans).scene(doc)
+
+
+def _where(path: str, key: str | int) -> str:
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else key
+
+
+def _kind(value: Any) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, Mapping):
+        return "an object"
+    if isinstance(value, (list, tuple)):
+        return "a list"
+    return type(value).__name__
+
+
+class _Reader:
+    """Walks one document; every check says where it failed."""
+
+    def __init__(self, may_hold_booleans: bool):
+        self.may_hold_booleans = may_hold_booleans
+
+    # -- scalars and small vectors
+    def fields(self, value: Any, path: str, allowed: tuple[str, ...]) -> Mapping:
+        if not isinstance(value, Mapping):
+            raise SceneError(f"{path or 'scene'}: expected an object, got {_kind(value)}")
+        for key in value:
+            if key not in allowed:
+                raise SceneError(f"{_where(path, str(key))}: unknown field (known: {', '.join(allowed)})")
+        return value
+
+    def number(self, value: Any, path: str, *, minimum: float | None = None,
+               above: float | None = None, below: float | None = None) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise SceneError(f"{path}: expected a number, got {_kind(value)}")
+        x = float(value)
+        if not math.isfinite(x):
+            raise SceneError(f"{path}: NaN or infinity is not allowed")
+        if minimum is not None and x < minimum:
+            raise SceneError(f"{path}: must be >= {minimum:g}, got {x:g}")
+        if above is not None and not x > above:
+            raise SceneError(f"{path}: must be > {above:g}, got {x:g}")
+        if below is not None and not x < below:
+            raise SceneError(f"{path}: must be < {below:g}, got {x:g}")
+        return x
+
+    def integer(self, value: Any, path: str, lo: int, hi: int) -> int:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            got = repr(value) if isinstance(value, float) else _kind(value)
+            raise SceneError(f"{path}: expected an integer, got {got}")
+        if not lo <= value <= hi:
+            raise SceneError(f"{path}: must be {lo} .. {hi}, got {value}")
+        return int(value)
+
+    def vec3(self, value: Any, path: str, *, minimum: float | None = None) -> tuple[float, float, float]:
+        if isinstance(value, np.ndarray):
+            value = value.tolist()
+        if not isinstance(value, (list, tuple)):
+            raise SceneError(f"{path}: expected 3 numbers, got {_kind(value)}")
+        if len(value) != 3:
+            raise SceneError(f"{path}: expected 3 numbers, got {len(value)}")
+        return tuple(self.number(v, _where(path, i), minimum=minimum) for i, v in enumerate(value))
+
+    def rgb(self, value: Any, path: str, *, scalar: bool, maximum: float | None = None) -> tuple[float, float, float]:
+        if scalar and not isinstance(value, (list, tuple, np.ndarray)):
+            c = (self.number(value, path, minimum=0),) * 3
+        else:
+            c = self.vec3(value, path, minimum=0)
+        if maximum is not None and max(c) > maximum:
+            raise SceneError(f"{path}: each channel must be in [0, {maximum:g}]")
+        return c
+
+    def choice(self, value: Any, path: str, options: tuple[str, ...]) -> str:
+        if not isinstance(value, str) or value not in options:
+            shown = repr(value) if isinstance(value, str) else _kind(value)
+            raise SceneError(f"{path}: expected one of {', '.join(options)}, got {shown}")
+        return value
+
+    # -- big arrays, checked with numpy
+    def first_boolean(self, rows: Any) -> str | None:
+        for i, row in enumerate(rows):
+            if isinstance(row, bool):
+                return f"[{i}]"
+            if isinstance(row, (list, tuple)):
+                for j, x in enumerate(row):
+                    if isinstance(x, bool):
+                        return f"[{i}][{j}]"
+        return None
+
+    def array(self, value: Any, path: str, *, indices: bool) -> np.ndarray:
+        if isinstance(value, np.ndarray):
+            arr = value
+        elif isinstance(value, (list, tuple)):
+            if self.may_hold_booleans:
+                where = self.first_boolean(value)
+                if where is not None:
+                    raise SceneError(f"{path}{where}: expected a number, got a boolean")
+            try:
+                arr = np.asarray(value)
+            except (ValueError, TypeError):
+                raise SceneError(f"{path}: every row must be 3 numbers") from None
+        else:
+            raise SceneError(f"{path}: expected a list of [x, y, z] rows, got {_kind(value)}")
+        if arr.size == 0:
+            arr = arr.reshape(0, 3)
+        if arr.ndim != 2 or arr.shape[1] != 3:
+            raise SceneError(f"{path}: every row must be 3 numbers (got shape {list(arr.shape)})")
+        kinds = "iu" if indices else "iuf"
+        if arr.dtype.kind not in kinds:
+            what = "integer indices" if indices and arr.dtype.kind == "f" else "numbers"
+            raise SceneError(f"{path}: must hold {what} only, got {self.describe_dtype(arr)}")
+        if not indices:
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                raise SceneError(f"{path}[{int(np.argwhere(bad)[0][0])}]: NaN or infinity is not allowed")
+            return np.ascontiguousarray(arr, dtype=np.float64)
+        return arr
+
+    @staticmethod
+    def describe_dtype(arr: np.ndarray) -> str:
+        return {"b": "booleans", "f": "non-integers", "U": "strings", "S": "bytes",
+                "O": "mixed values"}.get(arr.dtype.kind, str(arr.dtype))
+
+    def triangle_indices(self, value: Any, path: str, n_positions: int) -> np.ndarray:
+        arr = self.array(value, path, indices=True)
+        if arr.size:
+            low = int(arr.min())
+            if low < 0:
+                row = int(np.argwhere(arr < 0)[0][0])
+                raise SceneError(f"{path}[{row}]: index {int(arr[row].min())} is negative")
+            high = int(arr.max())
+            if high >= n_positions:
+                row = int(np.argwhere(arr >= n_positions)[0][0])
+                raise SceneError(f"{path}[{row}]: index {int(arr[row].max())} out of range ({n_positions} positions)")
+        return np.ascontiguousarray(arr, dtype=np.uint32)
+
+    # -- the document
+    def scene(self, doc: Any) -> Scene:
+        d = self.fields(doc, "", ("width", "height", "background", "camera", "ambient",
+                                  "lights", "objects", "render"))
+        lights = d.get("lights", [])
+        objects = d.get("objects", [])
+        if not isinstance(lights, (list, tuple)):
+            raise SceneError(f"lights: expected a list, got {_kind(lights)}")
+        if not isinstance(objects, (list, tuple)):
+            raise SceneError(f"objects: expected a list, got {_kind(objects)}")
+        primitives: dict = {}
+        return Scene(
+            width=self.integer(d.get("width", 512), "width", 1, MAX_SIDE),
+            height=self.integer(d.get("height", 512), "height", 1, MAX_SIDE),
+            background=self.rgb(d.get("background", [0, 0, 0]), "background", scalar=False, maximum=1),
+            camera=self.camera(d.get("camera", {})),
+            ambient=self.rgb(d.get("ambient", 0), "ambient", scalar=True),
+            lights=tuple(self.light(l, f"lights[{i}]") for i, l in enumerate(lights)),
+            objects=tuple(self.object(o, f"objects[{i}]", primitives) for i, o in enumerate(objects)),
+            render=self.render_options(d.get("render", {})),
+        )
+
+    def camera(self, value: Any) -> Camera:
+        p = "camera"
+        d = self.fields(value, p, ("projection", "eye", "target", "up", "fov_y_deg",
+                                   "ortho_height", "near", "far"))
+        base = Camera()
+        cam = Camera(
+            projection=self.choice(d.get("projection", base.projection), f"{p}.projection",
+                                   ("perspective", "orthographic")),
+            eye=self.vec3(d.get("eye", base.eye), f"{p}.eye"),
+            target=self.vec3(d.get("target", base.target), f"{p}.target"),
+            up=self.vec3(d.get("up", base.up), f"{p}.up"),
+            fov_y_deg=self.number(d.get("fov_y_deg", base.fov_y_deg), f"{p}.fov_y_deg", above=0, below=180),
+            ortho_height=self.number(d.get("ortho_height", base.ortho_height), f"{p}.ortho_height", above=0),
+            near=self.number(d.get("near", base.near), f"{p}.near", above=0),
+            far=self.number(d.get("far", base.far), f"{p}.far", above=0),
+        )
+        if not cam.far > cam.near:
+            raise SceneError(f"{p}.far: must be > near ({cam.near:g}), got {cam.far:g}")
+        forward = np.subtract(cam.target, cam.eye)
+        if not forward.any():
+            raise SceneError(f"{p}.target: equals eye; the view direction is undefined")
+        if not np.cross(cam.up, forward).any():
+            raise SceneError(f"{p}.up: parallel to the view direction (or zero)")
+        return cam
+
+    def light(self, value: Any, path: str) -> Light:
+        if not isinstance(value, Mapping):
+            raise SceneError(f"{path}: expected an object, got {_kind(value)}")
+        kind = self.choice(value.get("type"), f"{path}.type", ("point", "directional", "area"))
+        allowed = {"point": ("type", "position", "intensity"),
+                   "directional": ("type", "direction", "intensity"),
+                   "area": ("type", "position", "u", "v", "samples", "intensity")}[kind]
+        d = self.fields(value, path, allowed)
+        for key in allowed:
+            if key not in d and key in ("position", "direction", "u"):
+                raise SceneError(f"{_where(path, key)}: required for a {kind} light")
+        intensity = self.rgb(d.get("intensity", 1), f"{path}.intensity", scalar=True)
+        if kind == "point":
+            return Light(kind, intensity, position=self.vec3(d["position"], f"{path}.position"))
+        if kind == "directional":
+            direction = self.vec3(d["direction"], f"{path}.direction")
+            if not any(direction):
+                raise SceneError(f"{path}.direction: must not be [0, 0, 0]")
+            return Light(kind, intensity, direction=direction)
+        samples = d.get("samples", [4, 4])
+        if not isinstance(samples, (list, tuple)) or len(samples) != 2:
+            raise SceneError(f"{path}.samples: expected [nu, nv]")
+        nu = self.integer(samples[0], f"{path}.samples[0]", 1, 1024)
+        nv = self.integer(samples[1], f"{path}.samples[1]", 1, 1024)
+        return Light(kind, intensity, position=self.vec3(d["position"], f"{path}.position"),
+                     u=self.vec3(d["u"], f"{path}.u"),
+                     v=self.vec3(d.get("v", [0, 0, 0]), f"{path}.v"), samples=(nu, nv))
+
+    def object(self, value: Any, path: str, primitives: dict) -> Object:
+        d = self.fields(value, path, ("mesh", "primitive", "transform", "material"))
+        if ("mesh" in d) == ("primitive" in d):
+            raise SceneError(f"{path}: needs exactly one of mesh or primitive")
+        if "mesh" in d:
+            positions, triangles, normals = self.mesh(d["mesh"], f"{path}.mesh")
+        else:
+            positions, triangles, normals = self.primitive(d["primitive"], f"{path}.primitive", primitives)
+        return Object(positions, triangles, normals,
+                      self.transform(d.get("transform", {}), f"{path}.transform"),
+                      self.material(d.get("material", {}), f"{path}.material"))
+
+    def mesh(self, value: Any, path: str):
+        d = self.fields(value, path, ("positions", "triangles", "normals"))
+        for key in ("positions", "triangles"):
+            if key not in d:
+                raise SceneError(f"{path}.{key}: required")
+        positions = self.array(d["positions"], f"{path}.positions", indices=False)
+        if len(positions) >= 2**31:
+            raise SceneError(f"{path}.positions: more than 2^31 positions")
+        triangles = self.triangle_indices(d["triangles"], f"{path}.triangles", len(positions))
+        normals = None
+        if d.get("normals") is not None:
+            normals = self.array(d["normals"], f"{path}.normals", indices=False)
+            if len(normals) != len(positions):
+                raise SceneError(f"{path}.normals: {len(normals)} normals for {len(positions)} positions")
+        return positions, triangles, normals
+
+    PRIMITIVES = {
+        # type: (zr_primitive, ((field, default), ...)); integers are marked with int defaults
+        "cube": (0, (("size", 2.0),)),
+        "sphere": (1, (("radius", 1.0), ("segments", 32), ("rings", 16))),
+        "pyramid": (2, (("base", 2.0), ("height", 2.0))),
+        "plane": (3, (("size", 2.0),)),
+    }
+
+    def primitive(self, value: Any, path: str, cache: dict):
+        if not isinstance(value, Mapping):
+            raise SceneError(f"{path}: expected an object, got {_kind(value)}")
+        kind = self.choice(value.get("type"), f"{path}.type", tuple(self.PRIMITIVES))
+        code, params = self.PRIMITIVES[kind]
+        d = self.fields(value, path, ("type",) + tuple(name for name, _ in params))
+        values = []
+        for name, default in params:
+            if isinstance(default, int):
+                values.append(float(self.integer(d.get(name, default), f"{path}.{name}",
+                                                 3 if name == "segments" else 2, 4096)))
+            else:
+                values.append(self.number(d.get(name, default), f"{path}.{name}", above=0))
+        key = (code, tuple(values))
+        if key not in cache:
+            cache[key] = primitive_mesh(code, values)
+        return cache[key]
+
+    def transform(self, value: Any, path: str) -> np.ndarray:
+        if isinstance(value, (list, tuple, np.ndarray)):
+            return self.matrix(value, path)
+        d = self.fields(value, path, ("matrix", "translate", "rotate_deg", "scale"))
+        if "matrix" in d:
+            if len(d) > 1:
+                raise SceneError(f"{path}: matrix cannot be combined with translate, rotate_deg or scale")
+            return self.matrix(d["matrix"], f"{path}.matrix")
+        t = self.vec3(d.get("translate", [0, 0, 0]), f"{path}.translate")
+        rx, ry, rz = (math.radians(a) for a in self.vec3(d.get("rotate_deg", [0, 0, 0]), f"{path}.rotate_deg"))
+        scale = d.get("scale", 1)
+        s = self.vec3(scale, f"{path}.scale") if isinstance(scale, (list, tuple)) else (self.number(scale, f"{path}.scale"),) * 3
+        if 0 in s:
+            raise SceneError(f"{path}.scale: must not be zero")
+        return compose_trs(t, (rx, ry, rz), s)
+
+    def matrix(self, value: Any, path: str) -> np.ndarray:
+        rows = value.tolist() if isinstance(value, np.ndarray) else value
+        if not isinstance(rows, (list, tuple)) or len(rows) != 4:
+            raise SceneError(f"{path}: expected 4 rows of 4 numbers")
+        m = np.empty((4, 4))
+        for r, row in enumerate(rows):
+            if not isinstance(row, (list, tuple)) or len(row) != 4:
+                raise SceneError(f"{path}[{r}]: expected 4 numbers")
+            for c, x in enumerate(row):
+                m[r, c] = self.number(x, f"{path}[{r}][{c}]")
+        if list(m[3]) != [0, 0, 0, 1]:
+            raise SceneError(f"{path}[3]: an affine matrix has the last row [0, 0, 0, 1]")
+        det = np.linalg.det(m[:3, :3])
+        if not det != 0 or not math.isfinite(det):
+            raise SceneError(f"{path}: singular matrix (normals need its inverse)")
+        return m
+
+    def material(self, value: Any, path: str) -> Material:
+        d = self.fields(value, path, ("color", "ka", "kd", "ks", "ns"))
+        base = Material()
+        return Material(
+            color=self.rgb(d.get("color", base.color), f"{path}.color", scalar=False),
+            **{k: self.number(d.get(k, getattr(base, k)), f"{path}.{k}", minimum=0)
+               for k in ("ka", "kd", "ks", "ns")},
+        )
+
+    def render_options(self, value: Any) -> RenderOptions:
+        p = "render"
+        d = self.fields(value, p, ("cull", "shading", "specular", "samples", "encoding", "depth"))
+        samples = d.get("samples", 1)
+        if isinstance(samples, bool) or samples not in (1, 4, 16) or not isinstance(samples, int):
+            raise SceneError(f"{p}.samples: expected 1, 4 or 16, got {samples!r}")
+        return RenderOptions(
+            cull=self.choice(d.get("cull", "back"), f"{p}.cull", ("back", "front", "none")),
+            shading=self.choice(d.get("shading", "phong"), f"{p}.shading", ("phong", "gouraud", "flat")),
+            specular=self.choice(d.get("specular", "blinn"), f"{p}.specular", ("blinn", "phong")),
+            samples=samples,
+            encoding=self.choice(d.get("encoding", "linear"), f"{p}.encoding", ("linear", "srgb")),
+            depth=self.choice(d.get("depth", "plane"), f"{p}.depth", ("plane", "incremental")),
+        )
+
+
+def compose_trs(t, angles, s) -> np.ndarray:
+    """T * Rz * Ry * Rx * S, rotations by the right-hand rule."""
+    rx, ry, rz = angles
+    cx, sx, cy, sy, cz, sz = math.cos(rx), math.sin(rx), math.cos(ry), math.sin(ry), math.cos(rz), math.sin(rz)
+    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    m = np.eye(4)
+    m[:3, :3] = Rz @ Ry @ Rx @ np.diag(s)
+    m[:3, 3] = t
+    return m
+
+
+def primitive_mesh(code: int, params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A primitive's (positions, triangles, normals) as the core builds them."""
+    ffi, lib = _core.ffi, _core.lib
+    p = ffi.new("double[3]", list(params) + [0.0] * (3 - len(params)))
+    n_pos, n_tri = ffi.new("uint64_t *"), ffi.new("uint64_t *")
+    err = ffi.new("zr_error *")
+    _core.check(lib.zr_primitive_mesh(code, p, ffi.NULL, ffi.NULL, ffi.NULL, n_pos, n_tri, err), err)
+    positions = np.empty((n_pos[0], 3))
+    normals = np.empty((n_pos[0], 3))
+    triangles = np.empty((n_tri[0], 3), dtype=np.uint32)
+    _core.check(lib.zr_primitive_mesh(
+        code, p, ffi.from_buffer("double[]", positions, require_writable=True),
+        ffi.from_buffer("double[]", normals, require_writable=True),
+        ffi.from_buffer("uint32_t[]", triangles, require_writable=True), n_pos, n_tri, err), err)
+    for a in (positions, normals, triangles):
+        a.flags.writeable = False  # shared by every object with the same primitive
+    return positions, triangles, normals

@@ -1,0 +1,153 @@
+"""Every class of bad scene input fails with a SceneError that names the JSON path."""
+
+from __future__ import annotations
+
+import copy
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import zraster
+from scenes import lit_spheres
+
+MESH = {"positions": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "triangles": [[0, 1, 2]]}
+
+
+def with_(path, value, doc=None):
+    """A copy of a valid scene with one field set (path like 'objects.0.mesh.triangles')."""
+    doc = copy.deepcopy(doc or {"width": 16, "height": 16, "objects": [{"mesh": copy.deepcopy(MESH)}],
+                                "lights": [{"type": "point", "position": [0, 0, 3]}]})
+    *parents, last = path.split(".")
+    node = doc
+    for key in parents:
+        node = node[int(key)] if key.isdigit() else node.setdefault(key, {})
+    if isinstance(node, list):
+        node[int(last)] = value
+    else:
+        node[last] = value
+    return doc
+
+
+CASES = [
+    # (scene, message the error must contain)
+    (with_("colour", [1, 0, 0]), "colour: unknown field"),
+    (with_("objects.0.material.shine", 3), "objects[0].material.shine: unknown field"),
+    (with_("lights.0.direction", [0, 0, 1]), "lights[0].direction: unknown field"),
+    (with_("objects.0.mesh.triangles", [[0, 1, 2], [0, 1, 40]]),
+     "objects[0].mesh.triangles[1]: index 40 out of range (3 positions)"),
+    (with_("objects.0.mesh.triangles", [[0, -1, 2]]), "objects[0].mesh.triangles[0]: index -1 is negative"),
+    (with_("objects.0.mesh.triangles", [[0, 1.5, 2]]), "objects[0].mesh.triangles: must hold integer indices only"),
+    (with_("objects.0.mesh.triangles", [[0, 1, 2**40]]), "index 1099511627776 out of range"),
+    (with_("objects.0.mesh.positions", [[0, 0, 0], [1, 0], [0, 1, 0]]), "objects[0].mesh.positions: every row must be 3 numbers"),
+    (with_("objects.0.mesh.positions", [[0, 0, 0], [1, 0, "x"], [0, 1, 0]]), "objects[0].mesh.positions: must hold numbers only"),
+    (with_("objects.0.mesh.positions", [[0, 0, 0], [1, 0, True], [0, 1, 0]]), "objects[0].mesh.positions[1][2]: expected a number, got a boolean"),
+    (with_("objects.0.mesh.positions", [[0, 0, 0], [1, 0, float("nan")], [0, 1, 0]]), "objects[0].mesh.positions[1]: NaN or infinity"),
+    (with_("objects.0.mesh.normals", [[0, 0, 1]]), "objects[0].mesh.normals: 1 normals for 3 positions"),
+    (with_("objects.0.mesh", {"positions": [[0, 0, 0]]}), "objects[0].mesh.triangles: required"),
+    (with_("objects.0.primitive", {"type": "cube"}), "objects[0]: needs exactly one of mesh or primitive"),
+    (with_("objects.0", {"material": {}}), "objects[0]: needs exactly one of mesh or primitive"),
+    (with_("objects.0", {"primitive": {"type": "torus"}}), "objects[0].primitive.type: expected one of cube, sphere, pyramid, plane, got 'torus'"),
+    (with_("objects.0", {"primitive": {"type": "cube", "radius": 1}}), "objects[0].primitive.radius: unknown field"),
+    (with_("objects.0", {"primitive": {"type": "sphere", "segments": 2}}), "objects[0].primitive.segments: must be 3 .. 4096, got 2"),
+    (with_("objects.0", {"primitive": {"type": "sphere", "rings": 8.5}}), "objects[0].primitive.rings: expected an integer, got 8.5"),
+    (with_("objects.0", {"primitive": {"type": "cube", "size": 0}}), "objects[0].primitive.size: must be > 0"),
+    (with_("objects.0.transform", {"scale": [1, 0, 1]}), "objects[0].transform.scale: must not be zero"),
+    (with_("objects.0.transform", {"matrix": [[1, 0, 0, 0]] * 3 + [[0, 0, 0, 1]]}), "objects[0].transform.matrix: singular"),
+    (with_("objects.0.transform", [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 1, 1]]), "objects[0].transform[3]: an affine matrix"),
+    (with_("objects.0.transform", {"matrix": [[1, 0, 0, 0]] * 4, "translate": [0, 0, 0]}), "matrix cannot be combined"),
+    (with_("objects.0.transform", [[1, 0, 0]]), "objects[0].transform: expected 4 rows of 4 numbers"),
+    (with_("objects.0.material", {"ka": -0.1}), "objects[0].material.ka: must be >= 0, got -0.1"),
+    (with_("objects.0.material", {"color": [1, 1]}), "objects[0].material.color: expected 3 numbers, got 2"),
+    (with_("width", 0), "width: must be 1 .. 32768, got 0"),
+    (with_("width", 64.0), "width: expected an integer, got 64.0"),
+    (with_("height", True), "height: expected an integer, got true"),
+    (with_("background", [0, 0, 2]), "background: each channel must be in [0, 1]"),
+    (with_("ambient", "bright"), "ambient: expected a number, got a string"),
+    (with_("camera.projection", "fisheye"), "camera.projection: expected one of perspective, orthographic, got 'fisheye'"),
+    (with_("camera.eye", [0, 0, 0]), "camera.target: equals eye"),
+    (with_("camera.up", [0, 0, 2]), "camera.up: parallel to the view direction"),
+    (with_("camera.fov_y_deg", 180), "camera.fov_y_deg: must be < 180, got 180"),
+    (with_("camera.near", 0), "camera.near: must be > 0, got 0"),
+    (with_("camera", {"near": 5, "far": 1}), "camera.far: must be > near (5), got 1"),
+    (with_("camera", {"ortho_height": -1}), "camera.ortho_height: must be > 0"),
+    (with_("lights.0", {"type": "spot", "position": [0, 0, 1]}), "lights[0].type: expected one of point, directional, area, got 'spot'"),
+    (with_("lights.0", {"type": "point"}), "lights[0].position: required for a point light"),
+    (with_("lights.0", {"type": "directional", "direction": [0, 0, 0]}), "lights[0].direction: must not be [0, 0, 0]"),
+    (with_("lights.0", {"type": "directional", "direction": [0, 0, -1], "position": [0, 0, 1]}), "lights[0].position: unknown field"),
+    (with_("lights.0", {"type": "area", "position": [0, 0, 1], "u": [1, 0, 0], "samples": [0, 4]}), "lights[0].samples[0]: must be 1 .. 1024, got 0"),
+    (with_("lights.0.intensity", [1, -1, 1]), "lights[0].intensity[1]: must be >= 0, got -1"),
+    (with_("lights", {"type": "point"}), "lights: expected a list, got an object"),
+    (with_("render.samples", 3), "render.samples: expected 1, 4 or 16, got 3"),
+    (with_("render.shading", "toon"), "render.shading: expected one of phong, gouraud, flat, got 'toon'"),
+    (with_("render.cull", None), "render.cull: expected one of back, front, none, got null"),
+    (with_("render.depth", "w"), "render.depth: expected one of plane, incremental, got 'w'"),
+    ([1, 2, 3], "scene: expected an object, got a list"),
+]
+
+
+@pytest.mark.parametrize("doc,message", CASES, ids=[m[:40] for _, m in CASES])
+def test_bad_scene_names_the_field(doc, message):
+    with pytest.raises(zraster.SceneError) as e:
+        zraster.load(doc)
+    assert message in str(e.value)
+    assert isinstance(e.value, ValueError)
+
+
+@pytest.mark.parametrize("text,message", [
+    ('{"width": NaN}', "scene: NaN is not a number in JSON"),
+    ('{"width": Infinity}', "scene: Infinity is not a number in JSON"),
+    ('{"ambient": 1e999}', "ambient: NaN or infinity is not allowed"),
+    ('{"objects": [{"mesh": {"positions": [[0, 0, -1e999]], "triangles": []}}]}',
+     "objects[0].mesh.positions[0]: NaN or infinity is not allowed"),
+    ('{"objects": [{"mesh": {"positions": [[0, 0, false]], "triangles": []}}]}',
+     "objects[0].mesh.positions[0][2]: expected a number, got a boolean"),
+    ('{"width": 4, "width": 8}', "scene: duplicate key 'width'"),
+    ('{"width": 4,', "scene: invalid JSON at line 1"),
+    (b'{"width": 4 \xff}', "scene: not UTF-8"),
+])
+def test_bad_json_text_is_a_scene_error(text, message):
+    with pytest.raises(zraster.SceneError) as e:
+        zraster.load(text)
+    assert message in str(e.value)
+
+
+def test_numpy_arrays_are_checked_too():
+    doc = with_("objects.0.mesh.positions", np.array([[0, 0, 0], [1, 0, np.inf], [0, 1, 0]]))
+    with pytest.raises(zraster.SceneError, match=r"positions\[1\]: NaN or infinity"):
+        zraster.load(doc)
+    doc = with_("objects.0.mesh.positions", np.ones((3, 3), dtype=bool))
+    with pytest.raises(zraster.SceneError, match="must hold numbers only, got booleans"):
+        zraster.load(doc)
+
+
+def test_a_missing_file_is_a_scene_error(tmp_path):
+    with pytest.raises(zraster.SceneError, match="cannot read"):
+        zraster.load(tmp_path / "nope.json")
+
+
+def test_scene_accepts_dict_text_bytes_path_and_scene(tmp_path):
+    doc = lit_spheres(24, 16)
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(doc))
+    expected = zraster.render(doc)
+    for form in (json.dumps(doc), json.dumps(doc).encode(), str(path), path, zraster.load(doc)):
+        np.testing.assert_array_equal(zraster.render(form), expected)
+
+
+def test_loaded_scene_arrays_go_to_c_without_copy():
+    positions = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=np.float64)
+    triangles = np.array([[0, 1, 2]], dtype=np.uint32)
+    scene = zraster.load({"objects": [{"mesh": {"positions": positions, "triangles": triangles}}]})
+    assert scene.objects[0].positions is positions
+    assert scene.objects[0].triangles is triangles
+
+
+def test_validation_survives_python_optimize_mode(tmp_path):
+    # Checks are explicit raises, not asserts, so python -O keeps them.
+    code = ("import zraster\n"
+            "try:\n    zraster.load({'width': 0})\nexcept zraster.SceneError as e:\n    print('ok', e)\n")
+    out = subprocess.run([sys.executable, "-O", "-c", code], capture_output=True, text=True, cwd=tmp_path)
+    assert out.stdout.startswith("ok width:"), out.stderr

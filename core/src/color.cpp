@@ -25,7 +25,7 @@ constexpr double kWhiteX = 0.3127, kWhiteY = 0.3290;  // D65 chromaticity
 constexpr double kEpsilon = 216.0 / 24389.0, kKappa = 24389.0 / 27.0;
 
 struct Models {
-    dmat3 rgb_to_xyz, xyz_to_rgb, rgb_to_yiq, yiq_to_rgb;
+    dmat3 rgb_to_xyz, xyz_to_rgb, rgb_to_yiq_milli, yiq_to_rgb;
     dvec3 white;  // XYZ of rgb (1, 1, 1)
 };
 
@@ -39,9 +39,9 @@ Models make_models() {
     Models m;
     m.rgb_to_xyz = dmat3(primaries[0] * scale.x, primaries[1] * scale.y, primaries[2] * scale.z);
     m.xyz_to_rgb = glm::inverse(m.rgb_to_xyz);
-    m.rgb_to_yiq = from_rows(dvec3(0.299, 0.587, 0.114), dvec3(0.596, -0.274, -0.322),
-                             dvec3(0.211, -0.523, 0.312));  // NTSC, FCC 1953
-    m.yiq_to_rgb = glm::inverse(m.rgb_to_yiq);
+    // NTSC (FCC 1953) in thousandths: integer weights make white exactly (1, 0, 0).
+    m.rgb_to_yiq_milli = from_rows(dvec3(299, 587, 114), dvec3(596, -274, -322), dvec3(211, -523, 312));
+    m.yiq_to_rgb = glm::inverse(m.rgb_to_yiq_milli) * 1000.0;
     m.white = m.rgb_to_xyz * dvec3(1.0);
     return m;
 }
@@ -252,7 +252,7 @@ void from_hub(int32_t s, dvec3 c, const Models &m, double *out) {
     switch (s) {
         case ZR_RGB: case ZR_XYZ: r = c; break;
         case ZR_SRGB: r = dvec3(srgb_encode(c.x), srgb_encode(c.y), srgb_encode(c.z)); break;
-        case ZR_YIQ: r = m.rgb_to_yiq * c; break;
+        case ZR_YIQ: r = (m.rgb_to_yiq_milli * c) / 1000.0; break;
         case ZR_CMY: r = dvec3(1.0) - c; break;
         case ZR_CMYK: {
             double k = 1 - std::max({c.r, c.g, c.b});

@@ -14,7 +14,7 @@ from ._core import CORE_VERSION, CoreError
 from .color import SPACES, convert
 from .image import decode, encode
 from .render import RenderResult, Stats, render, render_result
-from .scene import Scene, SceneError, load
+from .scene import Limits, Scene, SceneError, SceneTooLarge, load
 
 try:
     __version__ = _version("zraster")
@@ -27,5 +27,6 @@ def render_png(scene) -> bytes:
     return encode(render(scene), "png")
 
 
-__all__ = ["CORE_VERSION", "CoreError", "RenderResult", "SPACES", "Scene", "SceneError", "Stats",
+__all__ = ["CORE_VERSION", "CoreError", "Limits", "RenderResult", "SPACES", "Scene", "SceneError",
+           "SceneTooLarge", "Stats",
            "convert", "decode", "encode", "load", "render", "render_png", "render_result"]

@@ -35,7 +35,7 @@ def _first_bad_element(values) -> str | None:
     return None
 
 
-def _as_array(values) -> np.ndarray:
+def _as_array(values, space: str, k: int) -> np.ndarray:
     if isinstance(values, np.ndarray):
         if values.dtype.kind not in "iuf":
             raise ValueError(f"values: expected numbers, got an array of {values.dtype}")
@@ -46,11 +46,19 @@ def _as_array(values) -> np.ndarray:
             raise ValueError(bad)
         try:
             return np.asarray(values, dtype=np.float64)
-        except ValueError:
-            raise ValueError("values: every color must have the same number of components") from None
+        except ValueError:  # ragged: name the first row of the wrong length
+            for i, row in enumerate(values):
+                n = len(row) if isinstance(row, (list, tuple)) else 1
+                if n != k:
+                    raise ValueError(f"values[{i}]: {_count(space, k)}, got {n}") from None
+            raise
     if isinstance(values, (int, float, np.integer, np.floating)) and not isinstance(values, bool):
         return np.asarray([values], dtype=np.float64)
     raise ValueError(f"values: expected a color or a list of colors, got {type(values).__name__}")
+
+
+def _count(space: str, k: int) -> str:
+    return f"a {space} color has {k} component{'s' * (k > 1)}"
 
 
 def convert(values, src: str, dst: str) -> np.ndarray:
@@ -65,14 +73,14 @@ def convert(values, src: str, dst: str) -> np.ndarray:
     if dst in SOURCE_ONLY:
         raise ValueError(f"to: {dst} is a source space only")
     k_src, k_dst = components(src), components(dst)
-    arr = _as_array(values)
+    arr = _as_array(values, src, k_src)
     if arr.size == 0 and (arr.ndim == 1 or arr.shape[-1] in (0, k_src)):
         return np.empty((0, k_dst))
     single = arr.ndim == 1
     rows = arr.reshape(1, -1) if single else arr
     if rows.ndim != 2 or rows.shape[1] != k_src:
         got = rows.shape[1] if rows.ndim == 2 else f"shape {list(arr.shape)}"
-        raise ValueError(f"values: a {src} color has {k_src} component{'s' * (k_src > 1)}, got {got}")
+        raise ValueError(f"values: {_count(src, k_src)}, got {got}")
     rows = np.ascontiguousarray(rows, dtype=np.float64)
     bad = ~np.isfinite(rows)
     if bad.any():

@@ -27,6 +27,19 @@ class SceneError(ValueError):
     """A scene that breaks the scene format; the message names the JSON path."""
 
 
+class SceneTooLarge(SceneError):
+    """A valid scene beyond the caller's limits (the service answers 413)."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What a caller (the service) accepts; None means only the core's own bounds."""
+
+    max_side: int | None = None
+    max_samples: int | None = None  # width * height * render.samples
+    max_triangles: int | None = None
+
+
 @dataclass(frozen=True)
 class Camera:
     projection: str = "perspective"
@@ -124,7 +137,7 @@ def parse_json(text: str | bytes) -> Any:
         raise SceneError("scene: JSON nested too deeply") from None
 
 
-def load(doc: Any) -> Scene:
+def load(doc: Any, limits: Limits | None = None) -> Scene:
     """Validate a scene document once and convert it for the core."""
     if isinstance(doc, Scene):
         return doc
@@ -144,7 +157,7 @@ def load(doc: Any) -> Scene:
             raise SceneError(f"scene: cannot read {path}: {e.strerror}") from None
         may_hold_booleans = b"true" in data or b"false" in data
         doc = parse_json(data)
-    return _Reader(may_hold_booleans).scene(doc)
+    return _Reader(may_hold_booleans, limits or Limits()).scene(doc)
 
 
 def _where(path: str, key: str | int) -> str:
@@ -170,8 +183,16 @@ def _kind(value: Any) -> str:
 class _Reader:
     """Walks one document; every check says where it failed."""
 
-    def __init__(self, may_hold_booleans: bool):
+    def __init__(self, may_hold_booleans: bool, limits: Limits):
         self.may_hold_booleans = may_hold_booleans
+        self.limits = limits
+        self.triangles = 0
+
+    def count_triangles(self, n: int, path: str) -> None:
+        self.triangles += n
+        cap = self.limits.max_triangles
+        if cap is not None and self.triangles > cap:
+            raise SceneTooLarge(f"{path}: the scene exceeds the limit of {cap} triangles")
 
     # -- scalars and small vectors
     def fields(self, value: Any, path: str, allowed: tuple[str, ...]) -> Mapping:
@@ -297,17 +318,29 @@ class _Reader:
             raise SceneError(f"lights: expected a list, got {_kind(lights)}")
         if not isinstance(objects, (list, tuple)):
             raise SceneError(f"objects: expected a list, got {_kind(objects)}")
+        width = self.integer(d.get("width", 512), "width", 1, MAX_SIDE)
+        height = self.integer(d.get("height", 512), "height", 1, MAX_SIDE)
+        render = self.render_options(d.get("render", {}))
+        self.check_size(width, height, render.samples)
         primitives: dict = {}
         return Scene(
-            width=self.integer(d.get("width", 512), "width", 1, MAX_SIDE),
-            height=self.integer(d.get("height", 512), "height", 1, MAX_SIDE),
+            width=width, height=height,
             background=self.rgb(d.get("background", [0, 0, 0]), "background", scalar=False, maximum=1),
             camera=self.camera(d.get("camera", {})),
             ambient=self.rgb(d.get("ambient", 0), "ambient", scalar=True),
             lights=tuple(self.light(l, f"lights[{i}]") for i, l in enumerate(lights)),
             objects=tuple(self.object(o, f"objects[{i}]", primitives) for i, o in enumerate(objects)),
-            render=self.render_options(d.get("render", {})),
+            render=render,
         )
+
+    def check_size(self, width: int, height: int, samples: int) -> None:
+        side = self.limits.max_side
+        if side is not None and max(width, height) > side:
+            name = "width" if width > side else "height"
+            raise SceneTooLarge(f"{name}: {max(width, height)} exceeds the limit of {side} pixels")
+        cap = self.limits.max_samples
+        if cap is not None and width * height * samples > cap:
+            raise SceneTooLarge(f"width: {width} x {height} pixels x {samples} samples exceeds the limit of {cap} samples")
 
     def camera(self, value: Any) -> Camera:
         p = "camera"
@@ -383,6 +416,7 @@ class _Reader:
         if len(positions) >= 2**31:
             raise SceneError(f"{path}.positions: more than 2^31 positions")
         triangles = self.triangle_indices(d["triangles"], f"{path}.triangles", len(positions))
+        self.count_triangles(len(triangles), f"{path}.triangles")
         normals = None
         if d.get("normals") is not None:
             normals = self.array(d["normals"], f"{path}.normals", indices=False)
@@ -411,6 +445,7 @@ class _Reader:
                                                  3 if name == "segments" else 2, 4096)))
             else:
                 values.append(self.number(d.get(name, default), f"{path}.{name}", above=0))
+        self.count_triangles(primitive_triangle_count(kind, values), path)
         key = (code, tuple(values))
         if key not in cache:
             cache[key] = primitive_mesh(code, values)
@@ -485,6 +520,13 @@ def compose_trs(t, angles, s) -> np.ndarray:
     m[:3, :3] = Rz @ Ry @ Rx @ np.diag(s)
     m[:3, 3] = t
     return m
+
+
+def primitive_triangle_count(kind: str, params) -> int:
+    """The triangles of a primitive, known before it is built."""
+    if kind == "sphere":
+        return 2 * int(params[1]) * (int(params[2]) - 1)
+    return {"cube": 12, "pyramid": 6, "plane": 2}[kind]
 
 
 def primitive_mesh(code: int, params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

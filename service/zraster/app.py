@@ -1,0 +1,218 @@
+"""The HTTP service: POST /render, POST /convert, GET /healthz, GET /version.
+
+Built by ``create_app`` (uvicorn: ``zraster.app:create_app --factory``). Bodies are
+read by an async dependency that enforces the size limit; the routes are plain
+``def`` so rendering runs in the threadpool, and the core releases the GIL, so
+concurrent renders use every core while the event loop stays free.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import time
+from contextlib import asynccontextmanager
+from dataclasses import dataclass, fields
+from typing import Literal
+
+from fastapi import Depends, FastAPI, Query, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.utils import get_openapi
+from fastapi.responses import JSONResponse, Response
+
+from . import __version__, schema
+from ._core import CORE_VERSION
+from .color import convert
+from .image import FORMATS, encode
+from .render import render_result
+from .scene import Limits, SceneError, SceneTooLarge, load, parse_json
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Limits of one server; each can be set by ZRASTER_<NAME> in the environment."""
+
+    max_body_bytes: int = 128 * 1024 * 1024
+    max_side: int = 8192
+    max_samples: int = 4096 * 4096  # width * height * render.samples
+    max_triangles: int = 4_000_000
+
+    @classmethod
+    def from_env(cls, env=os.environ) -> "Settings":
+        values = {}
+        for f in fields(cls):
+            raw = env.get(f"ZRASTER_{f.name.upper()}")
+            if raw is None:
+                continue
+            try:
+                values[f.name] = int(raw)
+            except ValueError:
+                raise ValueError(f"ZRASTER_{f.name.upper()}: expected an integer, got {raw!r}") from None
+            if values[f.name] < 1:
+                raise ValueError(f"ZRASTER_{f.name.upper()}: must be >= 1, got {raw}")
+        return cls(**values)
+
+    def limits(self) -> Limits:
+        return Limits(self.max_side, self.max_samples, self.max_triangles)
+
+
+class ApiError(Exception):
+    def __init__(self, status: int, error: str, message: str, field: str | None = None):
+        super().__init__(message)
+        self.status, self.error, self.message, self.field = status, error, message, field
+
+
+def _error(status: int, error: str, message: str, field: str | None = None) -> JSONResponse:
+    body = {"error": error, "message": message}
+    if field:
+        body["field"] = field
+    return JSONResponse(body, status_code=status)
+
+
+_PATH = re.compile(r"^([A-Za-z_][\w.\[\]]*): ")
+
+
+def _field_of(message: str) -> str | None:
+    """The JSON path a SceneError or conversion message starts with."""
+    match = _PATH.match(message)
+    return match.group(1) if match and match.group(1) != "scene" else None
+
+
+async def json_body(request: Request) -> bytes:
+    """The request body, refused early when it is not JSON or is too large."""
+    content_type = request.headers.get("content-type", "")
+    media = content_type.split(";")[0].strip().lower()
+    if media != "application/json" and not media.endswith("+json"):
+        raise ApiError(415, "unsupported_media_type",
+                       f"the body must be JSON (Content-Type: application/json), got {content_type or 'no Content-Type'}")
+    cap = request.app.state.settings.max_body_bytes
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > cap:
+        raise ApiError(413, "too_large", f"the body of {declared} bytes exceeds the limit of {cap} bytes")
+    body = bytearray()
+    async for chunk in request.stream():
+        body += chunk
+        if len(body) > cap:
+            raise ApiError(413, "too_large", f"the body exceeds the limit of {cap} bytes")
+    return bytes(body)
+
+
+def _server_timing(parse: float, stats, encode_s: float) -> str:
+    parts = [("parse", parse), ("setup", stats.seconds_setup), ("cull_clip", stats.seconds_cull_clip),
+             ("raster", stats.seconds_raster), ("shade", stats.seconds_shade),
+             ("resolve", stats.seconds_resolve), ("encode", encode_s)]
+    return ", ".join(f"{name};dur={seconds * 1e3:.3f}" for name, seconds in parts)
+
+
+def _openapi(app: FastAPI) -> dict:
+    if app.openapi_schema is None:
+        doc = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+        doc.setdefault("components", {}).setdefault("schemas", {}).update(schema.components())
+        app.openapi_schema = doc
+    return app.openapi_schema
+
+
+def _json_request(name: str) -> dict:
+    ref = {"$ref": f"#/components/schemas/{name}"}
+    return {"requestBody": {"required": True, "content": {"application/json": {"schema": ref}}}}
+
+
+ERRORS = {status: {"description": text, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}
+          for status, text in ((413, "The body or the scene exceeds a limit"),
+                               (415, "The body is not JSON"),
+                               (422, "The request breaks the format; field names the culprit"))}
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings.from_env()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        app.state.settings = settings
+        app.state.started = time.time()
+        yield
+
+    app = FastAPI(title="zraster", version=__version__, lifespan=lifespan,
+                  description="Render a JSON scene to an image with the lecture's z-buffer pipeline; "
+                              "convert colors between models.")
+    app.state.settings = settings
+    app.openapi = lambda: _openapi(app)
+
+    @app.exception_handler(ApiError)
+    async def api_error(request: Request, e: ApiError):
+        return _error(e.status, e.error, e.message, e.field)
+
+    @app.exception_handler(SceneTooLarge)
+    async def too_large(request: Request, e: SceneTooLarge):
+        return _error(413, "too_large", str(e), _field_of(str(e)))
+
+    @app.exception_handler(SceneError)
+    async def bad_scene(request: Request, e: SceneError):
+        return _error(422, "invalid_scene", str(e), _field_of(str(e)))
+
+    @app.exception_handler(RequestValidationError)
+    async def bad_request(request: Request, e: RequestValidationError):
+        first = e.errors()[0]
+        field = ".".join(str(p) for p in first.get("loc", ()))
+        return _error(422, "invalid_request", f"{field}: {first.get('msg', 'invalid')}", field)
+
+    @app.exception_handler(MemoryError)
+    async def no_memory(request: Request, e: MemoryError):
+        return _error(503, "no_memory", "the server has not enough memory for this render now")
+
+    @app.post("/render", response_class=Response, openapi_extra=_json_request("Scene"),
+              responses={200: {"description": "The rendered image",
+                               "content": {media: {} for media in FORMATS.values()}}, **ERRORS},
+              summary="Render a scene to PNG, EXR (linear float) or TIFF")
+    def render_route(body: bytes = Depends(json_body),
+                     format: Literal["png", "exr", "tiff"] = Query("png", description="png, exr or tiff")):
+        start = time.perf_counter()
+        scene = load(body, settings.limits())
+        parsed = time.perf_counter()
+        result = render_result(scene, linear=format == "exr")
+        rendered = time.perf_counter()
+        data = encode(result.linear if format == "exr" else result.image, format)
+        encoded = time.perf_counter() - rendered
+        headers = {"Server-Timing": _server_timing(parsed - start, result.stats, encoded),
+                   "X-Zraster-Stats": json.dumps(result.stats.as_dict())}
+        return Response(data, media_type=FORMATS[format], headers=headers)
+
+    @app.post("/convert", openapi_extra=_json_request("ConvertRequest"),
+              responses={200: {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/ConvertResponse"}}}},
+                         **ERRORS},
+              summary="Convert colors between color models")
+    def convert_route(body: bytes = Depends(json_body)) -> JSONResponse:
+        try:
+            doc = parse_json(body)
+        except SceneError as e:
+            raise ApiError(422, "invalid_request", str(e).replace("scene: ", "body: ", 1)) from None
+        if not isinstance(doc, dict):
+            raise ApiError(422, "invalid_request", "body: expected an object with from, to and values")
+        for key in doc:
+            if key not in ("from", "to", "values"):
+                raise ApiError(422, "invalid_request", f"{key}: unknown field (known: from, to, values)", key)
+        for key in ("from", "to", "values"):
+            if key not in doc:
+                raise ApiError(422, "invalid_request", f"{key}: required", key)
+        values = doc["values"]
+        if not isinstance(values, list):
+            raise ApiError(422, "invalid_request", "values: expected a list of colors", "values")
+        for i, row in enumerate(values):
+            if not isinstance(row, list):
+                raise ApiError(422, "invalid_request", f"values[{i}]: expected a list of components", f"values[{i}]")
+        try:
+            out = convert(values, doc["from"], doc["to"])
+        except ValueError as e:
+            raise ApiError(422, "invalid_request", str(e), _field_of(str(e))) from None
+        return JSONResponse({"values": out.tolist()})
+
+    @app.get("/healthz", summary="Liveness")
+    def healthz() -> dict:
+        return {"status": "ok"}
+
+    @app.get("/version", summary="Package and core versions")
+    def version() -> dict:
+        return {"package": __version__, "core": CORE_VERSION}
+
+    return app

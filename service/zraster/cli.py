@@ -1,0 +1,107 @@
+"""The zraster command: serve, render, convert (also as python -m zraster)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+SUFFIXES = {".png": "png", ".exr": "exr", ".tif": "tiff", ".tiff": "tiff"}
+
+
+def _serve(args) -> int:
+    import uvicorn
+
+    # Workers are separate processes: the limits reach them through the environment.
+    for name in ("max_body_bytes", "max_side", "max_samples", "max_triangles"):
+        value = getattr(args, name)
+        if value is not None:
+            os.environ[f"ZRASTER_{name.upper()}"] = str(value)
+    from .app import Settings
+    Settings.from_env()  # refuse bad limits before starting
+    uvicorn.run("zraster.app:create_app", factory=True, host=args.host, port=args.port,
+                workers=args.workers, log_level=args.log_level)
+    return 0
+
+
+def _render(args) -> int:
+    import zraster
+
+    out = Path(args.output)
+    fmt = args.format or SUFFIXES.get(out.suffix.lower())
+    if fmt is None:
+        print(f"zraster render: cannot tell the format of {out.name}; use .png, .exr or .tiff, or --format",
+              file=sys.stderr)
+        return 2
+    try:
+        result = zraster.render_result(args.scene, linear=fmt == "exr")
+    except zraster.SceneError as e:
+        print(f"zraster render: {args.scene}: {e}", file=sys.stderr)
+        return 1
+    out.write_bytes(zraster.encode(result.linear if fmt == "exr" else result.image, fmt))
+    if args.stats:
+        print(json.dumps(result.stats.as_dict(), indent=2))
+    return 0
+
+
+def _convert(args) -> int:
+    import zraster
+
+    k = zraster.color.components(args.src) if args.src in zraster.SPACES else 0
+    if k == 0:
+        print(f"zraster convert: --from: unknown color space {args.src!r}; known: {', '.join(zraster.SPACES)}",
+              file=sys.stderr)
+        return 2
+    if len(args.values) % k:
+        print(f"zraster convert: a {args.src} color has {k} components; got {len(args.values)} numbers",
+              file=sys.stderr)
+        return 2
+    try:
+        out = zraster.convert([args.values[i:i + k] for i in range(0, len(args.values), k)], args.src, args.dst)
+    except ValueError as e:
+        print(f"zraster convert: {e}", file=sys.stderr)
+        return 1
+    for row in out:
+        print(" ".join(repr(float(x)) for x in row))
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="zraster", description="A small, exact z-buffer renderer and color converter.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("serve", help="run the HTTP service")
+    s.add_argument("--host", default="127.0.0.1")
+    s.add_argument("--port", type=int, default=8000)
+    s.add_argument("--workers", type=int, default=1)
+    s.add_argument("--log-level", default="info")
+    s.add_argument("--max-body-bytes", type=int, help="largest request body (ZRASTER_MAX_BODY_BYTES)")
+    s.add_argument("--max-side", type=int, help="largest width or height (ZRASTER_MAX_SIDE)")
+    s.add_argument("--max-samples", type=int, help="largest width*height*samples (ZRASTER_MAX_SAMPLES)")
+    s.add_argument("--max-triangles", type=int, help="most triangles in a scene (ZRASTER_MAX_TRIANGLES)")
+    s.set_defaults(run=_serve)
+
+    r = sub.add_parser("render", help="render a scene file")
+    r.add_argument("scene", help="scene .json file")
+    r.add_argument("-o", "--output", required=True, help="image file: .png, .exr or .tiff")
+    r.add_argument("--format", choices=["png", "exr", "tiff"], help="override the format the extension gives")
+    r.add_argument("--stats", action="store_true", help="print the render statistics as JSON")
+    r.set_defaults(run=_render)
+
+    c = sub.add_parser("convert", help="convert colors, e.g. convert --from rgb --to yiq 1 0 0")
+    c.add_argument("--from", dest="src", required=True)
+    c.add_argument("--to", dest="dst", required=True)
+    c.add_argument("values", nargs="+", type=float, help="the components of one or more colors")
+    c.set_defaults(run=_convert)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    return args.run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,220 @@
+"""The HTTP service: in process (TestClient) and as a real uvicorn server over loopback."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+import zraster
+from scenes import lit_spheres
+from zraster.app import Settings, create_app
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+SMALL = Settings(max_body_bytes=200_000, max_side=512, max_samples=300_000, max_triangles=5_000)
+
+
+@pytest.fixture(scope="module")
+def client():
+    with TestClient(create_app(SMALL)) as c:
+        yield c
+
+
+def post_json(client, path, body: bytes):
+    return client.post(path, content=body, headers={"content-type": "application/json"})
+
+
+# ---- in process -------------------------------------------------------------------
+
+def test_render_png_decodes_to_the_same_pixels_as_render(client):
+    doc = lit_spheres(80, 60)
+    r = client.post("/render", json=doc)
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    np.testing.assert_array_equal(zraster.decode(r.content, "png"), zraster.render(doc))
+
+
+def test_render_statistics_headers(client):
+    r = client.post("/render", json=lit_spheres(40, 30))
+    stats = json.loads(r.headers["x-zraster-stats"])
+    assert stats["triangles_in"] == 2 * 2 * 24 * 11 and stats["triangles_culled"] > 0
+    stages = [part.split(";")[0] for part in r.headers["server-timing"].split(", ")]
+    assert stages == ["parse", "setup", "cull_clip", "raster", "shade", "resolve", "encode"]
+    assert all(float(part.split("dur=")[1]) >= 0 for part in r.headers["server-timing"].split(", "))
+
+
+@pytest.mark.parametrize("fmt,media", [("exr", "image/x-exr"), ("tiff", "image/tiff")])
+def test_exr_is_linear_float_and_tiff_is_8_bit(client, fmt, media):
+    doc = dict(lit_spheres(40, 30), ambient=1.5)  # intensities above 1 survive in EXR
+    r = client.post(f"/render?format={fmt}", json=doc)
+    assert r.status_code == 200 and r.headers["content-type"] == media
+    pixels = zraster.decode(r.content, fmt)
+    expected = zraster.render_result(doc, linear=True)
+    if fmt == "exr":
+        assert pixels.dtype == np.float32 and pixels.max() > 1.0
+        np.testing.assert_allclose(pixels, expected.linear, rtol=1e-6)
+    else:
+        np.testing.assert_array_equal(pixels, expected.image)
+
+
+def test_convert(client):
+    r = client.post("/convert", json={"from": "rgb", "to": "yiq", "values": [[1, 0, 0], [1, 1, 1]]})
+    assert r.status_code == 200
+    assert r.json() == {"values": [[0.299, 0.596, 0.211], [1.0, 0.0, 0.0]]}
+    assert client.post("/convert", json={"from": "rgb", "to": "lab", "values": []}).json() == {"values": []}
+
+
+def test_health_and_version(client):
+    assert client.get("/healthz").json() == {"status": "ok"}
+    assert client.get("/version").json() == {"package": zraster.__version__, "core": zraster.CORE_VERSION}
+
+
+ERRORS = [
+    # (path, body bytes, status, error, message fragment, field)
+    ("/render", b'{"width": 0}', 422, "invalid_scene", "width: must be 1 .. 32768", "width"),
+    ("/render", json.dumps({"objects": [{"mesh": {"positions": [[0, 0, 0]] * 30, "triangles": [[0, 1, 40]]}}]}).encode(),
+     422, "invalid_scene", "objects[0].mesh.triangles[0]: index 40 out of range (30 positions)", "objects[0].mesh.triangles[0]"),
+    ("/render", b'{"width": NaN}', 422, "invalid_scene", "NaN is not a number", None),
+    ("/render", b'{"ambient": 1e999}', 422, "invalid_scene", "ambient: NaN or infinity", "ambient"),
+    ("/render", b'{"width": 8, "width": 9}', 422, "invalid_scene", "duplicate key 'width'", None),
+    ("/render", b'{"width": ', 422, "invalid_scene", "invalid JSON", None),
+    ("/render", b'{"a": "\xff"}', 422, "invalid_scene", "not UTF-8", None),
+    ("/render", b'{"width": 600}', 413, "too_large", "width: 600 exceeds the limit of 512 pixels", "width"),
+    ("/render", b'{"width": 512, "height": 512, "render": {"samples": 4}}', 413, "too_large",
+     "512 x 512 pixels x 4 samples exceeds the limit of 300000 samples", "width"),
+    ("/render", b'{"objects": [{"primitive": {"type": "sphere", "segments": 100, "rings": 100}}]}', 413,
+     "too_large", "exceeds the limit of 5000 triangles", "objects[0].primitive"),
+    ("/render", b" " * 200_001, 413, "too_large", "exceeds the limit of 200000 bytes", None),
+    ("/convert", b'{"from": "rgb", "to": "hsl", "values": [[1, 0, 0]]}', 422, "invalid_request", "to: unknown color space 'hsl'", "to"),
+    ("/convert", b'{"from": "rgb", "to": "yiq", "values": [[1, 0]]}', 422, "invalid_request", "3 components, got 2", "values"),
+    ("/convert", b'{"from": "rgb", "to": "yiq", "values": [[1, 0, 0], [1e999, 0, 0]]}', 422, "invalid_request",
+     "values[1]: NaN or infinity", "values[1]"),
+    ("/convert", b'{"from": "rgb", "to": "yiq", "values": [["a", 0, 0]]}', 422, "invalid_request",
+     "values[0][0]: expected a number, got 'a'", "values[0][0]"),
+    ("/convert", b'{"from": "rgb", "to": "yiq", "values": [[true, 0, 0]]}', 422, "invalid_request",
+     "values[0][0]: expected a number, got True", "values[0][0]"),
+    ("/convert", b'{"from": "rgb", "to": "yiq"}', 422, "invalid_request", "values: required", "values"),
+    ("/convert", b'{"from": "rgb", "to": "yiq", "values": [1, 0, 0]}', 422, "invalid_request",
+     "values[0]: expected a list of components", "values[0]"),
+    ("/convert", b'{"from": "rgb", "to": "yiq", "values": [], "extra": 1}', 422, "invalid_request", "extra: unknown field", "extra"),
+    ("/convert", b'[1, 2]', 422, "invalid_request", "body: expected an object", None),
+    ("/convert", b'{"from": "rgb", "to": "yiq", "values": [[NaN, 0, 0]]}', 422, "invalid_request", "NaN is not a number", None),
+]
+
+
+@pytest.mark.parametrize("path,body,status,error,message,field", ERRORS, ids=[e[4][:40] for e in ERRORS])
+def test_every_error_class_has_its_status_and_message(client, path, body, status, error, message, field):
+    r = post_json(client, path, body)
+    assert r.status_code == status, r.text
+    got = r.json()
+    assert got["error"] == error
+    assert message in got["message"]
+    assert got.get("field") == field
+
+
+def test_body_that_is_not_json_is_415(client):
+    r = client.post("/render", content=b"width=4", headers={"content-type": "application/x-www-form-urlencoded"})
+    assert r.status_code == 415 and r.json()["error"] == "unsupported_media_type"
+    assert client.post("/convert", content=b"{}").status_code == 415
+
+
+def test_bad_query_parameter_is_422_naming_it(client):
+    r = client.post("/render?format=bmp", json={})
+    assert r.status_code == 422 and r.json()["field"] == "query.format"
+
+
+def test_declared_content_length_over_the_limit_is_413_before_reading(client):
+    r = client.post("/render", content=b"{}", headers={"content-type": "application/json",
+                                                     "content-length": str(10**9)})
+    assert r.status_code == 413
+
+
+def test_settings_from_environment():
+    s = Settings.from_env({"ZRASTER_MAX_SIDE": "64", "ZRASTER_MAX_TRIANGLES": "10"})
+    assert (s.max_side, s.max_triangles, s.max_body_bytes) == (64, 10, Settings().max_body_bytes)
+    with pytest.raises(ValueError, match="ZRASTER_MAX_SIDE: expected an integer"):
+        Settings.from_env({"ZRASTER_MAX_SIDE": "big"})
+
+
+# ---- a real uvicorn server ------------------------------------------------------------
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server():
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "zraster", "serve", "--port", str(port),
+                             "--max-side", "2048", "--max-triangles", "200000", "--log-level", "warning"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=dict(os.environ))
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 30
+    while True:
+        try:
+            if httpx.get(url + "/healthz", timeout=1).status_code == 200:
+                break
+        except httpx.HTTPError:
+            pass
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            raise RuntimeError("server did not start: " + proc.stdout.read().decode())
+        time.sleep(0.1)
+    yield url
+    proc.terminate()
+    proc.wait(timeout=10)
+
+
+def test_live_server_png_matches_render(server):
+    doc = json.loads((EXAMPLES / "pyramid_back_faces.json").read_text())
+    r = httpx.post(server + "/render", json=doc, timeout=30)
+    assert r.status_code == 200
+    np.testing.assert_array_equal(zraster.decode(r.content, "png"), zraster.render(doc))
+
+
+def test_live_server_exr_is_float(server):
+    r = httpx.post(server + "/render?format=exr", json=lit_spheres(32, 24), timeout=30)
+    assert r.status_code == 200
+    assert zraster.decode(r.content, "exr").dtype == np.float32
+
+
+def test_live_server_error_classes(server):
+    assert httpx.post(server + "/render", json={"width": 4096}, timeout=10).status_code == 413
+    assert httpx.post(server + "/render", json={"widht": 4}, timeout=10).json()["field"] == "widht"
+    assert httpx.post(server + "/render", content=b"<scene/>", headers={"content-type": "text/xml"},
+                      timeout=10).status_code == 415
+    r = httpx.post(server + "/convert", json={"from": "rgb", "to": "cmyk", "values": [[0, 0, 0]]}, timeout=10)
+    assert r.json() == {"values": [[0.0, 0.0, 0.0, 1.0]]}
+
+
+def test_two_concurrent_renders_use_both_cores(server):
+    doc = json.loads((EXAMPLES / "spheres_colored_lights.json").read_text())
+    doc["width"], doc["height"] = 1280, 800
+    body = json.dumps(doc)
+
+    def once():
+        start = time.perf_counter()
+        r = httpx.post(server + "/render", content=body, headers={"content-type": "application/json"}, timeout=60)
+        assert r.status_code == 200
+        return time.perf_counter() - start
+
+    once()  # warm up
+    single = min(once() for _ in range(2))
+    start = time.perf_counter()
+    with ThreadPoolExecutor(2) as pool:
+        list(pool.map(lambda _: once(), range(2)))
+    pair = time.perf_counter() - start
+    print(f"\none render {single:.3f} s, two at once {pair:.3f} s: {pair / single:.2f}x (2.0 would be serial)")
+    if (os.cpu_count() or 1) >= 2:
+        assert pair < 1.8 * single

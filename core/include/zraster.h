@@ -15,7 +15,8 @@
  * PIXELS
  *   rgb8 output: H rows of W pixels of 3 bytes (R, G, B), row 0 at the top,
  *   no padding: byte (j*W + i)*3 + c. Optional linear output: the same layout
- *   in float, the mean of the samples' unclamped intensities before encoding.
+ *   in float, the mean of the samples' unclamped intensities before encoding;
+ *   optional depth: one double per pixel (see zr_target).
  *   Sampling, coverage (top-left rule), depth, lighting and encoding follow the
  *   zraster scene format, version 1 (docs/scene-format.md in the repository).
  *
@@ -145,10 +146,17 @@ typedef struct zr_stats {
     double seconds_resolve;       /* sample averaging and encoding */
 } zr_stats;
 
-/* Render a scene. rgb8 (W*H*3 bytes) is required; linear (W*H*3 floats) and
- * stats may be NULL. On failure the outputs are left unspecified. */
-int32_t zr_render(const zr_scene *scene, uint8_t *rgb8, float *linear,
-                  zr_stats *stats, zr_error *err);
+/* Where a render writes; each buffer is W*H pixels, row 0 at the top. */
+typedef struct zr_target {
+    uint8_t *rgb8;  /* required: 3 bytes per pixel, the encoded image */
+    float *linear;  /* or NULL: 3 floats per pixel, the unclamped mean intensity */
+    double *depth;  /* or NULL: 1 double per pixel, the eye-space depth (distance
+                       along the view direction) of the nearest surface among the
+                       pixel's samples, +infinity where there is none */
+} zr_target;
+
+/* Render a scene. stats may be NULL. On failure the outputs are unspecified. */
+int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_stats *stats, zr_error *err);
 
 /* The built-in primitives, in object space, counter-clockwise from outside. */
 typedef enum zr_primitive {
@@ -187,7 +195,7 @@ int32_t zr_convert(int32_t src, int32_t dst, const double *in, uint64_t n,
 const char *zr_version(void);
 
 /* sizeof of the public structs, in this order: zr_error, zr_camera, zr_light,
- * zr_material, zr_object, zr_scene, zr_stats; 0 past the end. Lets a binding
+ * zr_material, zr_object, zr_scene, zr_stats, zr_target; 0 past the end. Lets a binding
  * that reads this header check that it agrees with the compiled library. */
 uint64_t zr_struct_size(int32_t index);
 

@@ -109,7 +109,7 @@ void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first_vertex,
 void project_vertex(const Frame &f, Vertex &v);            // clip.cpp
 void rasterize(Frame &f);                                  // raster.cpp
 void shade_samples(Frame &f);                              // shade.cpp
-void resolve(const Frame &f, uint8_t *rgb8, float *linear);  // shade.cpp
+void resolve(const Frame &f, const zr_target &target);      // shade.cpp
 
 // Lighting helpers the clipper and the shader share.
 dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 position, dvec3 normal);

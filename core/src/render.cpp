@@ -114,11 +114,11 @@ void check_scene(const zr_scene &s) {
 
 }  // namespace zr
 
-extern "C" int32_t zr_render(const zr_scene *scene, uint8_t *rgb8, float *linear,
-                             zr_stats *stats, zr_error *err) {
+extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_stats *stats,
+                             zr_error *err) {
     return zr::guarded(err, [&] {
         if (!scene) throw zr::Invalid("scene: NULL");
-        if (!rgb8) throw zr::Invalid("rgb8: NULL");
+        if (!target || !target->rgb8) throw zr::Invalid("target.rgb8: NULL");
         zr::check_scene(*scene);
         zr::Clock::time_point clock = zr::Clock::now();
         zr::Frame f(*scene);
@@ -156,7 +156,7 @@ extern "C" int32_t zr_render(const zr_scene *scene, uint8_t *rgb8, float *linear
         f.stats.seconds_raster = zr::seconds_since(clock);
         zr::shade_samples(f);
         f.stats.seconds_shade = zr::seconds_since(clock);
-        zr::resolve(f, rgb8, linear);
+        zr::resolve(f, *target);
         f.stats.seconds_resolve = zr::seconds_since(clock);
         if (stats) *stats = f.stats;
     });
@@ -173,6 +173,7 @@ extern "C" uint64_t zr_struct_size(int32_t index) {
         case 4: return sizeof(zr_object);
         case 5: return sizeof(zr_scene);
         case 6: return sizeof(zr_stats);
+        case 7: return sizeof(zr_target);
         default: return 0;
     }
 }

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace zr {
 
@@ -124,16 +125,38 @@ void shade_samples(Frame &f) {
         }
 }
 
-void resolve(const Frame &f, uint8_t *rgb8, float *linear) {
+namespace {
+
+// Back from the depth buffer's value to the distance along the view direction.
+double eye_depth(const Frame &f, double q) {
+    if (!(q >= 0)) return std::numeric_limits<double>::infinity();
+    return f.camera.ortho ? f.camera.far_plane - q : 1.0 / (q + 1.0 / f.camera.far_plane);
+}
+
+void resolve_depth(const Frame &f, double *out) {
+    for (int j = 0; j < f.height; ++j)
+        for (int i = 0; i < f.width; ++i) {
+            double nearest = -std::numeric_limits<double>::infinity();
+            for (int b = 0; b < f.n; ++b)
+                for (int a = 0; a < f.n; ++a)
+                    nearest = std::max(nearest, f.depth[size_t(j * f.n + b) * size_t(f.sw) + size_t(i * f.n + a)]);
+            out[size_t(j) * size_t(f.width) + size_t(i)] = eye_depth(f, nearest);
+        }
+}
+
+}  // namespace
+
+void resolve(const Frame &f, const zr_target &target) {
     const double inv = 1.0 / double(f.n * f.n);
     const bool srgb = f.scene.encoding == ZR_ENCODE_SRGB;
     for (size_t p = 0; p < f.pixel_sum.size(); ++p) {
         dvec3 mean = f.pixel_sum[p] * inv;
         for (int c = 0; c < 3; ++c) {
-            rgb8[3 * p + c] = quantize(mean[c], srgb);
-            if (linear) linear[3 * p + c] = float(mean[c]);
+            target.rgb8[3 * p + c] = quantize(mean[c], srgb);
+            if (target.linear) target.linear[3 * p + c] = float(mean[c]);
         }
     }
+    if (target.depth) resolve_depth(f, target.depth);
 }
 
 }  // namespace zr

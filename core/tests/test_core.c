@@ -49,9 +49,9 @@ static zr_scene quad_scene(zr_object *object, int width, int height) {
 
 static void test_struct_sizes(void) {
     const size_t sizes[] = {sizeof(zr_error), sizeof(zr_camera), sizeof(zr_light), sizeof(zr_material),
-                            sizeof(zr_object), sizeof(zr_scene), sizeof(zr_stats)};
-    for (int i = 0; i < 7; ++i) CHECK(zr_struct_size(i) == sizes[i]);
-    CHECK(zr_struct_size(7) == 0);
+                            sizeof(zr_object), sizeof(zr_scene), sizeof(zr_stats), sizeof(zr_target)};
+    for (int i = 0; i < 8; ++i) CHECK(zr_struct_size(i) == sizes[i]);
+    CHECK(zr_struct_size(8) == 0);
     CHECK(strlen(zr_version()) >= 5);
 }
 
@@ -60,32 +60,37 @@ static void test_quad_covers_every_pixel_once(void) {
     zr_object object;
     zr_scene s = quad_scene(&object, 37, 37);
     uint8_t *rgb = malloc(37 * 37 * 3);
+    double *depth = malloc(37 * 37 * sizeof(double));
+    zr_target target = {rgb, NULL, depth};
     zr_stats stats;
     zr_error err;
-    CHECK(zr_render(&s, rgb, NULL, &stats, &err) == ZR_OK);
+    CHECK(zr_render(&s, &target, &stats, &err) == ZR_OK);
+    CHECK(fabs(depth[0] - 5.0) < 1e-12 && fabs(depth[37 * 37 - 1] - 5.0) < 1e-12); /* the quad is 5 away */
     CHECK(stats.fragments_tested == 37 * 37);
     CHECK(stats.samples_shaded == 37 * 37);
     CHECK(rgb[0] == 128 && rgb[1] == 64 && rgb[2] == 255); /* floor(255 I + 1/2) */
     free(rgb);
+    free(depth);
 }
 
 static void test_bad_input_is_reported_not_fatal(void) {
     zr_object object;
     zr_scene s = quad_scene(&object, 8, 8);
     uint8_t rgb[8 * 8 * 3];
+    zr_target target = {rgb, NULL, NULL};
     zr_error err;
     uint32_t bad[] = {0, 1, 9};
     object.triangles = bad;
     object.n_triangles = 1;
-    CHECK(zr_render(&s, rgb, NULL, NULL, &err) == ZR_INVALID);
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID);
     CHECK(strstr(err.message, "objects[0].triangles[0]: index 9 out of range (4 positions)") != NULL);
-    CHECK(zr_render(NULL, rgb, NULL, NULL, &err) == ZR_INVALID);
+    CHECK(zr_render(NULL, &target, NULL, &err) == ZR_INVALID);
     s = quad_scene(&object, 0, 8);
-    CHECK(zr_render(&s, rgb, NULL, NULL, &err) == ZR_INVALID);
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID);
     CHECK(strstr(err.message, "width") != NULL);
     s = quad_scene(&object, 8, 8);
     s.camera.eye[2] = 0; /* eye = target */
-    CHECK(zr_render(&s, rgb, NULL, NULL, NULL) == ZR_INVALID);
+    CHECK(zr_render(&s, &target, NULL, NULL) == ZR_INVALID);
 }
 
 static void test_convert_white_to_yiq(void) {

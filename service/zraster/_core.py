@@ -14,7 +14,8 @@ import re
 
 import cffi
 
-_STRUCTS = ("zr_error", "zr_camera", "zr_light", "zr_material", "zr_object", "zr_scene", "zr_stats")
+_STRUCTS = ("zr_error", "zr_camera", "zr_light", "zr_material", "zr_object", "zr_scene", "zr_stats",
+            "zr_target")
 
 
 def _declarations(header: str) -> str:

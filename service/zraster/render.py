@@ -47,6 +47,7 @@ class Stats:
 class RenderResult:
     image: np.ndarray  # (H, W, 3) uint8, row 0 at the top
     linear: np.ndarray | None  # (H, W, 3) float32 mean sample intensity, unclamped
+    depth: np.ndarray | None  # (H, W) float64 eye-space depth of the nearest surface, inf if none
     stats: Stats
 
 
@@ -76,10 +77,10 @@ def _pack(scene: Scene, keep: list):
     objects = ffi.new("zr_object[]", max(1, len(scene.objects)))
     keep.append(objects)
     for dst, o in zip(objects, scene.objects):
-        dst.positions = ffi.from_buffer("double[]", o.positions)
-        dst.triangles = ffi.from_buffer("uint32_t[]", o.triangles)
-        dst.normals = ffi.NULL if o.normals is None else ffi.from_buffer("double[]", o.normals)
-        keep.extend((dst.positions, dst.triangles, dst.normals))
+        views = (ffi.from_buffer("double[]", o.positions), ffi.from_buffer("uint32_t[]", o.triangles),
+                 ffi.NULL if o.normals is None else ffi.from_buffer("double[]", o.normals))
+        keep.extend(views)  # the pointers below are only borrowed from these
+        dst.positions, dst.triangles, dst.normals = views
         dst.n_positions, dst.n_triangles = len(o.positions), len(o.triangles)
         dst.matrix = o.matrix.ravel().tolist()
         m = o.material
@@ -93,8 +94,8 @@ def _pack(scene: Scene, keep: list):
     return s
 
 
-def render_result(scene, *, linear: bool = False) -> RenderResult:
-    """Render and return the image, optionally the linear float image, and the stats.
+def render_result(scene, *, linear: bool = False, depth: bool = False) -> RenderResult:
+    """Render and return the image, optionally the linear float image and the depth, and the stats.
 
     The GIL is released while the core runs, so threads render in parallel.
     """
@@ -104,16 +105,21 @@ def render_result(scene, *, linear: bool = False) -> RenderResult:
     packed = _pack(scene, keep)
     image = np.empty((scene.height, scene.width, 3), dtype=np.uint8)
     hdr = np.empty((scene.height, scene.width, 3), dtype=np.float32) if linear else None
+    z = np.empty((scene.height, scene.width)) if depth else None
+    views = (ffi.from_buffer("uint8_t[]", image, require_writable=True),
+             ffi.NULL if hdr is None else ffi.from_buffer("float[]", hdr, require_writable=True),
+             ffi.NULL if z is None else ffi.from_buffer("double[]", z, require_writable=True))
+    keep.extend(views)
+    target = ffi.new("zr_target *")
+    target.rgb8, target.linear, target.depth = views
     stats = ffi.new("zr_stats *")
     err = ffi.new("zr_error *")
-    status = lib.zr_render(packed, ffi.from_buffer("uint8_t[]", image, require_writable=True),
-                           ffi.NULL if hdr is None else ffi.from_buffer("float[]", hdr, require_writable=True),
-                           stats, err)
+    status = lib.zr_render(packed, target, stats, err)
     try:
         _core.check(status, err)
     except ValueError as e:  # a rule only the core can check, e.g. numerically parallel up
         raise SceneError(str(e)) from None
-    return RenderResult(image, hdr, Stats(**{f.name: getattr(stats, f.name) for f in fields(Stats)}))
+    return RenderResult(image, hdr, z, Stats(**{f.name: getattr(stats, f.name) for f in fields(Stats)}))
 
 
 def render(scene) -> np.ndarray:

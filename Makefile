@@ -7,12 +7,12 @@ PORT ?= 8000
 PY := $(VENV)/bin/python
 SOURCES := $(shell find core service -type f -not -path '*/__pycache__/*') CMakeLists.txt pyproject.toml
 
-.PHONY: serve test deps core-test pytest openapi bench clean
+.PHONY: serve test deps core-test pytest sanitize fuzz fuzz-slice stress openapi bench clean
 
 serve: deps
 	$(VENV)/bin/zraster serve --host $(HOST) --port $(PORT)
 
-test: deps core-test pytest
+test: deps core-test pytest sanitize fuzz-slice
 
 deps: $(VENV)/.installed
 
@@ -30,6 +30,32 @@ core-test:
 
 pytest: deps
 	$(PY) -m pytest
+
+# The core and a slice of the Python suite under AddressSanitizer + UBSan (gcc). Python is not
+# linked with libstdc++, so it is preloaded too, or ASan cannot intercept C++ throws.
+ASAN_ENV := LD_PRELOAD="$$(gcc -print-file-name=libasan.so) $$(gcc -print-file-name=libstdc++.so)" ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 \
+	UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 ZRASTER_CORE_LIBRARY=$(CURDIR)/build/asan/core/libzraster.so
+sanitize: deps
+	cmake -S . -B build/asan -DZR_SANITIZE=ON -DZR_BUILD_TESTS=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo > /dev/null
+	cmake --build build/asan --parallel
+	ASAN_OPTIONS=abort_on_error=1 ctest --test-dir build/asan --output-on-failure
+	$(ASAN_ENV) $(PY) -m pytest -q -p no:cacheprovider tests/test_render_contract.py tests/test_color.py tests/test_stress.py
+
+# libFuzzer on the render path (clang): FUZZ_SECONDS of it, on a copy of the corpus.
+FUZZ_SECONDS ?= 60
+fuzz: deps
+	CC=clang CXX=clang++ cmake -S . -B build/fuzz -DZR_FUZZ=ON -DZR_BUILD_TESTS=OFF > /dev/null
+	cmake --build build/fuzz --parallel
+	rm -rf build/fuzz-corpus build/fuzz-artifacts && mkdir -p build/fuzz-artifacts
+	cp -r core/fuzz/corpus build/fuzz-corpus
+	build/fuzz/core/zraster_fuzz -max_total_time=$(FUZZ_SECONDS) -timeout=10 -rss_limit_mb=2048 \
+		-print_final_stats=1 -artifact_prefix=build/fuzz-artifacts/ build/fuzz-corpus \
+	  || { echo "fuzz: a crash is in build/fuzz-artifacts/: copy it into core/fuzz/crashes/ and fix it"; exit 1; }
+fuzz-slice: fuzz
+
+# The long stress run: thousands of random cases per property.
+stress: deps
+	ZRASTER_STRESS_EXAMPLES=2000 ZRASTER_STRESS_RANDOM=1 $(PY) -m pytest -q -p no:cacheprovider tests/test_stress.py
 
 openapi: deps
 	$(PY) -m zraster.openapi > openapi/openapi.json

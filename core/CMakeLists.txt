@@ -10,7 +10,7 @@ foreach(_row IN LISTS _cmf_rows)
 endforeach()
 file(CONFIGURE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/generated/cie1931_cmf.inc CONTENT "${_cmf_inc}")
 
-add_library(zraster SHARED
+set(ZR_SOURCES
   src/transform.cpp   # camera, model matrices, vertices to clip space
   src/clip.cpp        # back faces, view volume, near and guard-band clipping
   src/raster.cpp      # coverage (top-left rule) and the depth buffer
@@ -19,6 +19,8 @@ add_library(zraster SHARED
   src/primitives.cpp  # cube, sphere, pyramid, plane
   src/render.cpp      # zr_render: checks and the stage order
 )
+list(TRANSFORM ZR_SOURCES PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
+add_library(zraster SHARED ${ZR_SOURCES})
 target_include_directories(zraster
   PUBLIC include
   PRIVATE src ${CMAKE_CURRENT_BINARY_DIR}/generated)
@@ -36,4 +38,21 @@ if(ZR_BUILD_TESTS)
   target_link_libraries(zraster_core_test PRIVATE zraster m)
   set_target_properties(zraster_core_test PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON)
   add_test(NAME core COMMAND zraster_core_test)
+
+  # Every input the fuzzer keeps, and every crash it ever found, replayed on each build.
+  add_executable(zraster_fuzz_replay fuzz/fuzz_render.cpp fuzz/replay_main.cpp)
+  target_link_libraries(zraster_fuzz_replay PRIVATE zraster)
+  target_compile_features(zraster_fuzz_replay PRIVATE cxx_std_17)
+  add_test(NAME fuzz_regressions
+           COMMAND zraster_fuzz_replay ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/crashes)
+endif()
+
+if(ZR_FUZZ)
+  add_executable(zraster_fuzz fuzz/fuzz_render.cpp ${ZR_SOURCES})
+  target_include_directories(zraster_fuzz PRIVATE include src ${CMAKE_CURRENT_BINARY_DIR}/generated)
+  target_link_libraries(zraster_fuzz PRIVATE glm::glm)
+  target_compile_features(zraster_fuzz PRIVATE cxx_std_17)
+  target_compile_definitions(zraster_fuzz PRIVATE ZR_CORE_VERSION="${PROJECT_VERSION}")
+  target_compile_options(zraster_fuzz PRIVATE -fsanitize=fuzzer)
+  target_link_options(zraster_fuzz PRIVATE -fsanitize=fuzzer)
 endif()

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The Debian packages zraster builds with; installs only those that are missing.
+# The Debian packages zraster builds with (clang for the fuzzer); installs only those missing.
 set -euo pipefail
-packages=(g++ make cmake libglm-dev python3 python3-venv)
+packages=(g++ make cmake libglm-dev python3 python3-venv clang libclang-rt-14-dev)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -130,7 +130,8 @@ typedef struct zr_scene {
 typedef struct zr_stats {
     uint64_t triangles_in;        /* triangles of all objects */
     uint64_t objects_outside;     /* objects whose bounds miss the view volume */
-    uint64_t triangles_outside;   /* wholly outside one plane of the view volume */
+    uint64_t triangles_outside;   /* wholly outside one plane of the view volume, or
+                                     with clip coordinates that overflowed */
     uint64_t triangles_culled;    /* back faces (front faces with cull front) */
     uint64_t triangles_edge_on;   /* clip-space determinant exactly 0 */
     uint64_t triangles_clipped;   /* cut by the near plane or the guard band */

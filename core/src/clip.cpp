@@ -94,8 +94,8 @@ void clip_polygon(Polygon &poly, int plane, double guard, int side) {
 }
 
 // Only vertices inside the near plane and the guard band are ever projected.
-void project_once(const Frame &f, Vertex &v) {
-    if (!v.projected) project_vertex(f, v);
+bool project_once(const Frame &f, Vertex &v) {
+    return v.projected ? v.representable : project_vertex(f, v);
 }
 
 uint32_t add_vertex(Frame &f, Vertex v) {
@@ -106,12 +106,11 @@ uint32_t add_vertex(Frame &f, Vertex v) {
 
 }  // namespace
 
-void project_vertex(const Frame &f, Vertex &v) {
+bool project_vertex(const Frame &f, Vertex &v) {
     v.projected = true;
     v.inv_w = 1.0 / v.clip.w;
     double half_w = f.width * 0.5 * kSubpixel, half_h = f.height * 0.5 * kSubpixel;
-    v.X = std::llround((v.clip.x * v.inv_w + 1.0) * half_w);
-    v.Y = std::llround((1.0 - v.clip.y * v.inv_w) * half_h);
+    double x = (v.clip.x * v.inv_w + 1.0) * half_w, y = (1.0 - v.clip.y * v.inv_w) * half_h;
     if (f.camera.ortho) {
         const dmat4 &view = f.camera.view;  // depth = far - distance along the view axis
         double z_view = view[0][2] * v.world.x + view[1][2] * v.world.y +
@@ -120,6 +119,13 @@ void project_vertex(const Frame &f, Vertex &v) {
     } else {
         v.depth = v.inv_w - 1.0 / f.camera.far_plane;
     }
+    // Inside the guard band this always holds; only overflowed input breaks it.
+    const double limit = 1.5 * kGuardPixels * kSubpixel;  // keeps edge functions below 2^63
+    v.representable = std::fabs(x) <= limit && std::fabs(y) <= limit && std::isfinite(v.depth) &&
+                      std::isfinite(v.inv_w) && v.inv_w > 0;
+    v.X = v.representable ? std::llround(x) : 0;
+    v.Y = v.representable ? std::llround(y) : 0;
+    return v.representable;
 }
 
 void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first,
@@ -164,8 +170,10 @@ void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first,
         }
 
         if (!((oa | ob | oc) & (kNear | kGuard))) {
-            for (uint32_t i : idx) project_once(f, f.vertices[i]);
-            f.triangles.push_back(out);
+            bool ok = true;
+            for (uint32_t i : idx) ok &= project_once(f, f.vertices[i]);
+            if (ok) f.triangles.push_back(out);
+            else f.stats.triangles_outside++;
             continue;
         }
         f.stats.triangles_clipped++;
@@ -182,9 +190,14 @@ void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first,
             for (int plane = 1; plane <= 4 && poly.n >= 3; ++plane)
                 clip_polygon(poly, plane, f.guard, side);
         if (poly.n < 3) continue;
+        bool ok = true;
         for (int k = 0; k < poly.n; ++k) {
             if (poly.index[k] == kNoTriangle) poly.index[k] = add_vertex(f, poly.v[k]);
-            else project_once(f, f.vertices[poly.index[k]]);
+            ok &= project_once(f, f.vertices[poly.index[k]]);
+        }
+        if (!ok) {  // clip-space values overflowed: nothing sensible to draw
+            f.stats.triangles_outside++;
+            continue;
         }
         for (int k = 1; k + 1 < poly.n; ++k) {  // a fan over the clipped polygon
             out.v[0] = poly.index[0];

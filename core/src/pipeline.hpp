@@ -65,6 +65,7 @@ struct Vertex {
     dvec3 color[2];   // gouraud: lit front [0] and flipped-normal back [1]
     uint8_t lit = 0;  // bit s set when color[s] is valid
     bool projected = false;
+    bool representable = false;  // finite and within the fixed-point range once projected
     int64_t X = 0, Y = 0;  // window position in 1/kSubpixel px
     double inv_w = 1;      // 1/w, perspective-correct weights
     double depth = 0;      // screen-linear depth, 0 at the far plane, larger = nearer
@@ -106,7 +107,7 @@ void check_scene(const zr_scene &s);                       // render.cpp
 bool transform_object(Frame &f, uint32_t object, dmat3 &normal_to_world);  // transform.cpp
 void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first_vertex,
                           const dmat3 &normal_to_world);                   // clip.cpp
-void project_vertex(const Frame &f, Vertex &v);            // clip.cpp
+bool project_vertex(const Frame &f, Vertex &v);            // clip.cpp
 void rasterize(Frame &f);                                  // raster.cpp
 void shade_samples(Frame &f);                              // shade.cpp
 void resolve(const Frame &f, const zr_target &target);      // shade.cpp

@@ -10,6 +10,7 @@ cannot check, the struct layouts, is checked below against the compiled library.
 from __future__ import annotations
 
 import importlib.resources
+import os
 import re
 
 import cffi
@@ -29,11 +30,15 @@ def _load() -> tuple[cffi.FFI, object]:
     package = importlib.resources.files("zraster")
     ffi = cffi.FFI()
     ffi.cdef(_declarations((package / "zraster.h").read_text(encoding="utf-8")))
-    libraries = [p for p in package.iterdir() if p.name.startswith("libzraster")]
-    if not libraries:
-        raise ImportError("the zraster core library is missing: reinstall with `pip install .`")
-    with importlib.resources.as_file(libraries[0]) as path:
-        lib = ffi.dlopen(str(path))
+    override = os.environ.get("ZRASTER_CORE_LIBRARY")  # e.g. the sanitizer build, in CI
+    if override:
+        lib = ffi.dlopen(override)
+    else:
+        libraries = [p for p in package.iterdir() if p.name.startswith("libzraster")]
+        if not libraries:
+            raise ImportError("the zraster core library is missing: reinstall with `pip install .`")
+        with importlib.resources.as_file(libraries[0]) as path:
+            lib = ffi.dlopen(str(path))
     for index, name in enumerate(_STRUCTS):
         if lib.zr_struct_size(index) != ffi.sizeof(name):
             raise ImportError(f"zraster.h and the core library disagree on sizeof({name})")

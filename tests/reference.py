@@ -157,7 +157,11 @@ def _clip_near(poly):
     return out
 
 
-def render(doc, return_linear=False):
+def render(doc, return_linear=False, grid=None, return_depth=False):
+    """The image (and on request the linear image and per-pixel eye depth).
+
+    grid overrides the samples per pixel side (8 gives the 64-sample ground truth).
+    """
     W, H = doc.get("width", 512), doc.get("height", 512)
     cam = doc.get("camera", {})
     eye = np.asarray(cam.get("eye", [0, 0, 5]), float)
@@ -170,7 +174,7 @@ def render(doc, return_linear=False):
             else perspective(cam.get("fov_y_deg", 45.0), W / H, near, far))
     r = doc.get("render", {})
     cull, shading = r.get("cull", "back"), r.get("shading", "phong")
-    n = {1: 1, 4: 2, 16: 4}[r.get("samples", 1)]
+    n = grid or {1: 1, 4: 2, 16: 4}[r.get("samples", 1)]
     ctx = {"eye": eye, "to_eye": _normalize(eye - target), "ortho": is_ortho,
            "ambient": _rgb(doc.get("ambient"), 0.0), "lights": lights_of(doc),
            "specular": r.get("specular", "blinn")}
@@ -259,22 +263,29 @@ def render(doc, return_linear=False):
 
     background = np.asarray(doc.get("background", [0, 0, 0]), float)
     color = np.tile(background, (sh, sw, 1))
-    for index in np.unique(owner[owner >= 0]):
-        verts, back, mat, flat = pieces[index]
-        sel = owner == index
-        w = weights[sel]
+    flat_owner, flat_color, flat_weights = owner.ravel(), color.reshape(-1, 3), weights.reshape(-1, 3)
+    drawn = np.flatnonzero(flat_owner >= 0)
+    drawn = drawn[np.argsort(flat_owner[drawn], kind="stable")]
+    groups = np.split(drawn, np.flatnonzero(np.diff(flat_owner[drawn])) + 1) if drawn.size else []
+    for sel in groups:  # the samples each piece owns
+        verts, back, mat, flat = pieces[flat_owner[sel[0]]]
+        w = flat_weights[sel]
         if shading == "flat":
-            color[sel] = flat
-            continue
-        if shading == "gouraud":
-            color[sel] = w @ np.array([v["color"] for v in verts])
-            continue
-        P = w @ np.array([v["world"] for v in verts])
-        N = _normalize(w @ np.array([v["normal"] for v in verts]))
-        color[sel] = illuminate(P, -N if back else N, mat, ctx)
+            flat_color[sel] = flat
+        elif shading == "gouraud":
+            flat_color[sel] = w @ np.array([v["color"] for v in verts])
+        else:
+            P = w @ np.array([v["world"] for v in verts])
+            N = _normalize(w @ np.array([v["normal"] for v in verts]))
+            flat_color[sel] = illuminate(P, -N if back else N, mat, ctx)
     linear = color.reshape(H, n, W, n, 3).mean(axis=(1, 3))
     c = np.clip(linear, 0, 1)
     if r.get("encoding", "linear") == "srgb":
         c = np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1 / 2.4) - 0.055)
     image = np.floor(255 * c + 0.5).astype(np.uint8)
-    return (image, linear) if return_linear else image
+    out = [image]
+    if return_linear:
+        out.append(linear)
+    if return_depth:
+        out.append(zbuf.reshape(H, n, W, n).min(axis=(1, 3)))
+    return tuple(out) if len(out) > 1 else image

@@ -306,6 +306,21 @@ def test_linear_output_is_the_unclamped_mean():
 
 # ---- reentrancy -------------------------------------------------------------------
 
+def test_thread_count_is_checked():
+    with pytest.raises(ValueError, match="threads: expected an integer 0 .. 256"):
+        zraster.render(lit_spheres(8, 8), threads=-1)
+
+
+def test_depth_output_is_the_eye_distance():
+    doc = flat_scene([quad(z=0.5, half=0.5)], camera={"projection": "orthographic", "eye": [0, 0, 3]})
+    r = zraster.render_result(doc, depth=True)
+    mask = covered(r.image)
+    np.testing.assert_allclose(r.depth[mask], 2.5, rtol=1e-12)
+    assert np.isinf(r.depth[~mask]).all()
+    persp = zraster.render_result(dict(doc, camera={"eye": [0, 0, 3]}), depth=True)
+    np.testing.assert_allclose(persp.depth[covered(persp.image)], 2.5, rtol=1e-12)  # distance along the view axis
+
+
 def test_concurrent_renders_from_threads_match_sequential_ones():
     docs = [lit_spheres(), _cube_scene("back"), _cube_scene("none", render={"shading": "gouraud"}),
             dict(lit_spheres(), render={"samples": 4, "encoding": "srgb"})]

@@ -194,16 +194,20 @@ def test_separated_surfaces_win_by_depth_in_any_draw_order(order, near, decades,
 
 
 @stress
-@given(st.integers(0, 2**32 - 1))
-def test_renders_are_deterministic(seed):
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["plane", "incremental"]), st.sampled_from([1, 4]))
+def test_renders_are_identical_run_to_run_and_for_any_thread_count(seed, depth, samples):
     rng = np.random.default_rng(seed)
     positions = rng.uniform(-1, 1, (30, 3))
-    triangles = rng.integers(0, 30, (40, 3))
-    doc = scene([{"mesh": {"positions": positions, "triangles": triangles}}], render={"cull": "none", "samples": 4})
-    first = zraster.render_result(doc, linear=True)
-    again = zraster.render_result(doc, linear=True)
-    np.testing.assert_array_equal(first.linear, again.linear)
-    np.testing.assert_array_equal(first.image, again.image)
+    triangles = rng.integers(0, 30, (60, 3))
+    doc = scene([{"mesh": {"positions": positions, "triangles": triangles}}], width=48, height=70,
+                render={"cull": "none", "samples": samples, "depth": depth})
+    first = zraster.render_result(doc, linear=True, depth=True, threads=1)
+    for threads in (1, 2, 3, 8):
+        again = zraster.render_result(doc, linear=True, depth=True, threads=threads)
+        np.testing.assert_array_equal(first.linear, again.linear)
+        np.testing.assert_array_equal(first.image, again.image)
+        np.testing.assert_array_equal(first.depth, again.depth)
+        assert first.stats.fragments_tested == again.stats.fragments_tested
 
 
 unit = st.floats(0, 1)

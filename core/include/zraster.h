@@ -34,7 +34,9 @@
  * THREADS
  *   The core has no mutable global or static state. Any number of calls may
  *   run at once on different threads, as long as they do not write the same
- *   output buffers.
+ *   output buffers. One call splits its image into bands of rows rendered by
+ *   zr_scene.threads workers; the partition does not depend on the thread
+ *   count, so neither does a single bit of the image.
  */
 #ifndef ZRASTER_H
 #define ZRASTER_H
@@ -124,6 +126,7 @@ typedef struct zr_scene {
     int32_t samples;    /* 1, 4 or 16 per pixel */
     int32_t encoding;   /* zr_encoding */
     int32_t depth_mode; /* zr_depth_mode */
+    int32_t threads;    /* workers: 0 = one per core; the image is the same for any count */
 } zr_scene;
 
 /* What one render did: counts per pipeline stage and seconds per stage. */
@@ -142,6 +145,8 @@ typedef struct zr_stats {
     uint64_t lights_expanded;     /* point lights after expanding area lights */
     double seconds_setup;         /* lights, matrices, vertex transform */
     double seconds_cull_clip;     /* back faces, view volume, clipping */
+    /* The bands are rasterized, shaded and resolved in parallel: these three split
+     * that phase's wall time in proportion to the workers' time in each stage. */
     double seconds_raster;        /* coverage and depth buffer */
     double seconds_shade;         /* illumination of the visible samples */
     double seconds_resolve;       /* sample averaging and encoding */

@@ -76,6 +76,21 @@ struct Triangle {
     uint32_t object;
     uint32_t face;   // index into Frame::flat_color under flat shading
     bool back;       // a drawn back face: lit with its normal flipped
+    // Set by setup_triangles: twice the window area in 1/kSubpixel^2 px, and the
+    // samples the bounding box covers (k: columns, r: rows; empty when k0 > k1).
+    int64_t area = 0;
+    int32_t k0 = 0, k1 = -1, r0 = 0, r1 = -1;
+};
+
+// One band of pixel rows, rasterized, shaded and resolved by one worker at a time;
+// the band partition is fixed, so the image is the same for any number of threads.
+struct Band {
+    int row0 = 0, rows = 0;           // pixel rows [row0, row0 + rows)
+    std::vector<double> depth;        // per sample of the band, -inf where nothing was drawn
+    std::vector<uint32_t> owner;      // per sample, the nearest triangle
+    std::vector<dvec3> pixel_sum;     // per pixel, the sum of its samples' intensities
+    uint64_t fragments_tested = 0, fragments_passed = 0, samples_shaded = 0;
+    double seconds_raster = 0, seconds_shade = 0, seconds_resolve = 0;
 };
 
 struct Frame {
@@ -86,15 +101,15 @@ struct Frame {
     int width, height;
     int n;            // samples per pixel side: 1, 2 or 4
     int sw, sh;       // sample grid size: width*n x height*n
-    double far_depth; // Vertex::depth of a point on the far plane
     double guard;     // |x|, |y| <= guard * w keeps window coordinates in range
+
+    int band_rows;    // pixel rows per band
+    int threads;      // workers for the bands
 
     std::vector<Vertex> vertices;
     std::vector<Triangle> triangles;
     std::vector<dvec3> flat_color;
-    std::vector<double> depth;      // per sample, -inf where nothing was drawn
-    std::vector<uint32_t> owner;    // per sample, the nearest triangle
-    std::vector<dvec3> pixel_sum;    // per pixel, the sum of its samples' intensities
+    std::vector<std::vector<uint32_t>> bins;  // per band, its triangles in scene order
 
     zr_stats stats{};
 
@@ -108,9 +123,10 @@ bool transform_object(Frame &f, uint32_t object, dmat3 &normal_to_world);  // tr
 void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first_vertex,
                           const dmat3 &normal_to_world);                   // clip.cpp
 bool project_vertex(const Frame &f, Vertex &v);            // clip.cpp
-void rasterize(Frame &f);                                  // raster.cpp
-void shade_samples(Frame &f);                              // shade.cpp
-void resolve(const Frame &f, const zr_target &target);      // shade.cpp
+void setup_triangles(Frame &f);                            // raster.cpp: orientation, bounds, bins
+void raster_band(const Frame &f, Band &b);                 // raster.cpp
+void shade_band(const Frame &f, Band &b);                  // shade.cpp
+void resolve_band(const Frame &f, const Band &b, const zr_target &target);  // shade.cpp
 
 // Lighting helpers the clipper and the shader share.
 dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 position, dvec3 normal);

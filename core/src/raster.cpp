@@ -32,31 +32,17 @@ Edge make_edge(const Vertex &a, const Vertex &b, int64_t step, int64_t offset) {
     return e;
 }
 
-void raster_triangle(Frame &f, uint32_t t) {
-    Triangle &tri = f.triangles[t];
+// Rows [r_lo, r_hi] of triangle t into the band's buffers (band-relative rows).
+void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi) {
+    const Triangle &tri = f.triangles[t];
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
-    f.stats.triangles_rasterized++;
-    int64_t area = (v[1]->X - v[0]->X) * (v[2]->Y - v[0]->Y) -
-                   (v[1]->Y - v[0]->Y) * (v[2]->X - v[0]->X);
-    if (area == 0) return;  // collapsed onto a line by snapping: covers no sample
-    if (area < 0) {
-        std::swap(tri.v[1], tri.v[2]);
-        std::swap(v[1], v[2]);
-        area = -area;
-    }
     const int64_t step = kSubpixel / f.n, offset = step / 2;
-    int64_t lo_x = std::min({v[0]->X, v[1]->X, v[2]->X}), hi_x = std::max({v[0]->X, v[1]->X, v[2]->X});
-    int64_t lo_y = std::min({v[0]->Y, v[1]->Y, v[2]->Y}), hi_y = std::max({v[0]->Y, v[1]->Y, v[2]->Y});
-    int64_t k0 = std::max<int64_t>(0, ceil_div(lo_x - offset, step));
-    int64_t k1 = std::min<int64_t>(f.sw - 1, floor_div(hi_x - offset, step));
-    int64_t r0 = std::max<int64_t>(0, ceil_div(lo_y - offset, step));
-    int64_t r1 = std::min<int64_t>(f.sh - 1, floor_div(hi_y - offset, step));
-    if (k0 > k1 || r0 > r1) return;
+    const int64_t k0 = tri.k0, k1 = tri.k1, band_r0 = int64_t(b.row0) * f.n;
 
     // Edge i is opposite vertex i, so E_i / area is vertex i's barycentric weight.
     const Edge e[3] = {make_edge(*v[1], *v[2], step, offset), make_edge(*v[2], *v[0], step, offset),
                        make_edge(*v[0], *v[1], step, offset)};
-    const double inv_area = 1.0 / double(area);
+    const double inv_area = 1.0 / double(tri.area);
     const double q[3] = {v[0]->depth, v[1]->depth, v[2]->depth};
     // The depth plane A x + B y + C q + D = 0 per sample step: -A/C and -B/C.
     const double dq_dx = (q[0] * e[0].step_x + q[1] * e[1].step_x + q[2] * e[2].step_x) * inv_area;
@@ -66,11 +52,12 @@ void raster_triangle(Frame &f, uint32_t t) {
     bool have_start = false;  // incremental: depth at the previous row's first covered sample
     int64_t start_k = 0, start_r = 0;
     double start_q = 0;
-    for (int64_t r = r0; r <= r1; ++r) {
+    for (int64_t r = r_lo; r <= r_hi; ++r) {
         int64_t E[3];
         for (int i = 0; i < 3; ++i) E[i] = e[i].at_origin + e[i].step_y * r + e[i].step_x * k0;
         bool in_span = false;
         double depth = 0;
+        size_t row = size_t(r - band_r0) * size_t(f.sw);
         for (int64_t k = k0; k <= k1; ++k) {
             if (((E[0] + e[0].bias) | (E[1] + e[1].bias) | (E[2] + e[2].bias)) >= 0) {
                 if (!incremental) {
@@ -86,12 +73,12 @@ void raster_triangle(Frame &f, uint32_t t) {
                     start_k = k, start_r = r, start_q = depth;
                 }
                 in_span = true;
-                size_t s = size_t(r) * size_t(f.sw) + size_t(k);
-                f.stats.fragments_tested++;
-                if (depth >= 0 && depth > f.depth[s]) {  // strict: ties keep the earlier triangle
-                    f.depth[s] = depth;
-                    f.owner[s] = t;
-                    f.stats.fragments_passed++;
+                size_t s = row + size_t(k);
+                b.fragments_tested++;
+                if (depth >= 0 && depth > b.depth[s]) {  // strict: ties keep the earlier triangle
+                    b.depth[s] = depth;
+                    b.owner[s] = t;
+                    b.fragments_passed++;
                 }
             } else if (in_span) {
                 break;  // a convex triangle covers one run per row
@@ -103,11 +90,43 @@ void raster_triangle(Frame &f, uint32_t t) {
 
 }  // namespace
 
-void rasterize(Frame &f) {
-    size_t samples = size_t(f.sw) * size_t(f.sh);
-    f.depth.assign(samples, -std::numeric_limits<double>::infinity());
-    f.owner.assign(samples, kNoTriangle);
-    for (uint32_t t = 0; t < f.triangles.size(); ++t) raster_triangle(f, t);
+void setup_triangles(Frame &f) {
+    const int64_t step = kSubpixel / f.n, offset = step / 2;
+    const int64_t band_samples = int64_t(f.band_rows) * f.n;
+    f.bins.assign(size_t((f.height + f.band_rows - 1) / f.band_rows), {});
+    for (uint32_t t = 0; t < f.triangles.size(); ++t) {
+        Triangle &tri = f.triangles[t];
+        const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
+        f.stats.triangles_rasterized++;
+        int64_t area = (v[1]->X - v[0]->X) * (v[2]->Y - v[0]->Y) - (v[1]->Y - v[0]->Y) * (v[2]->X - v[0]->X);
+        if (area == 0) continue;  // collapsed onto a line by snapping: covers no sample
+        if (area < 0) {
+            std::swap(tri.v[1], tri.v[2]);
+            std::swap(v[1], v[2]);
+            area = -area;
+        }
+        int64_t lo_x = std::min({v[0]->X, v[1]->X, v[2]->X}), hi_x = std::max({v[0]->X, v[1]->X, v[2]->X});
+        int64_t lo_y = std::min({v[0]->Y, v[1]->Y, v[2]->Y}), hi_y = std::max({v[0]->Y, v[1]->Y, v[2]->Y});
+        int64_t k0 = std::max<int64_t>(0, ceil_div(lo_x - offset, step));
+        int64_t k1 = std::min<int64_t>(f.sw - 1, floor_div(hi_x - offset, step));
+        int64_t r0 = std::max<int64_t>(0, ceil_div(lo_y - offset, step));
+        int64_t r1 = std::min<int64_t>(f.sh - 1, floor_div(hi_y - offset, step));
+        if (k0 > k1 || r0 > r1) continue;
+        tri.area = area;
+        tri.k0 = int32_t(k0), tri.k1 = int32_t(k1), tri.r0 = int32_t(r0), tri.r1 = int32_t(r1);
+        for (int64_t band = r0 / band_samples; band <= r1 / band_samples; ++band) f.bins[size_t(band)].push_back(t);
+    }
+}
+
+void raster_band(const Frame &f, Band &b) {
+    const size_t samples = size_t(b.rows) * size_t(f.n) * size_t(f.sw);
+    b.depth.assign(samples, -std::numeric_limits<double>::infinity());
+    b.owner.assign(samples, kNoTriangle);
+    const int64_t first = int64_t(b.row0) * f.n, last = int64_t(b.row0 + b.rows) * f.n - 1;
+    for (uint32_t t : f.bins[size_t(b.row0 / f.band_rows)]) {
+        const Triangle &tri = f.triangles[t];
+        raster_rows(f, b, t, std::max<int64_t>(tri.r0, first), std::min<int64_t>(tri.r1, last));
+    }
 }
 
 }  // namespace zr

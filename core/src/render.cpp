@@ -3,7 +3,11 @@
 #include "pipeline.hpp"
 #include "status.hpp"
 
+#include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <exception>
+#include <thread>
 #include <cmath>
 #include <string>
 
@@ -70,10 +74,10 @@ void check_object(const zr_object &o, uint64_t i) {
     require(!o.normals || finite(o.normals, 3 * o.n_positions),
             at + ".normals: values must be finite");
     for (uint64_t t = 0; t < 3 * o.n_triangles; ++t)
-        require(o.triangles[t] < o.n_positions,
-                at + ".triangles[" + std::to_string(t / 3) + "]: index " +
-                    std::to_string(o.triangles[t]) + " out of range (" +
-                    std::to_string(o.n_positions) + " positions)");
+        if (o.triangles[t] >= o.n_positions)  // the message is built only on failure: this loop is hot
+            throw Invalid(at + ".triangles[" + std::to_string(t / 3) + "]: index " +
+                          std::to_string(o.triangles[t]) + " out of range (" +
+                          std::to_string(o.n_positions) + " positions)");
     require(finite(o.matrix, 16), at + ".matrix: values must be finite");
     require(o.matrix[12] == 0 && o.matrix[13] == 0 && o.matrix[14] == 0 && o.matrix[15] == 1,
             at + ".matrix: last row must be [0, 0, 0, 1] (affine)");
@@ -84,6 +88,56 @@ void check_object(const zr_object &o, uint64_t i) {
     require(m.color[0] >= 0 && m.color[1] >= 0 && m.color[2] >= 0 && m.ka >= 0 && m.kd >= 0 &&
                 m.ks >= 0 && m.ns >= 0,
             at + ".material: values must be >= 0");
+}
+
+// Rasterize, shade and resolve every band; workers take the next band until none is left.
+void run_bands(Frame &f, const zr_target &target) {
+    const int bands = int(f.bins.size());
+    const int workers = std::max(1, std::min(f.threads, bands));
+    std::vector<Band> band(static_cast<size_t>(workers));  // one set of buffers per worker, reused
+    std::vector<std::exception_ptr> failure(static_cast<size_t>(workers));
+    std::atomic<int> next{0};
+    auto work = [&](int w) {
+        Band &b = band[size_t(w)];
+        try {
+            for (int i = next++; i < bands; i = next++) {
+                b.row0 = i * f.band_rows;
+                b.rows = std::min(f.band_rows, f.height - b.row0);
+                Clock::time_point t0 = Clock::now();
+                raster_band(f, b);
+                Clock::time_point t1 = Clock::now();
+                shade_band(f, b);
+                Clock::time_point t2 = Clock::now();
+                resolve_band(f, b, target);
+                b.seconds_raster += std::chrono::duration<double>(t1 - t0).count();
+                b.seconds_shade += std::chrono::duration<double>(t2 - t1).count();
+                b.seconds_resolve += std::chrono::duration<double>(Clock::now() - t2).count();
+            }
+        } catch (...) {
+            failure[size_t(w)] = std::current_exception();
+            next = bands;  // the others stop at their next band
+        }
+    };
+    Clock::time_point start = Clock::now();
+    std::vector<std::thread> pool;
+    for (int w = 1; w < workers; ++w) pool.emplace_back(work, w);
+    work(0);
+    for (std::thread &t : pool) t.join();
+    for (const std::exception_ptr &e : failure)
+        if (e) std::rethrow_exception(e);
+    double wall = std::chrono::duration<double>(Clock::now() - start).count(), busy = 0;
+    for (const Band &b : band) {
+        f.stats.fragments_tested += b.fragments_tested;
+        f.stats.fragments_passed += b.fragments_passed;
+        f.stats.samples_shaded += b.samples_shaded;
+        busy += b.seconds_raster + b.seconds_shade + b.seconds_resolve;
+    }
+    double scale = busy > 0 ? wall / busy : 0;
+    for (const Band &b : band) {
+        f.stats.seconds_raster += b.seconds_raster * scale;
+        f.stats.seconds_shade += b.seconds_shade * scale;
+        f.stats.seconds_resolve += b.seconds_resolve * scale;
+    }
 }
 
 }  // namespace
@@ -100,6 +154,7 @@ void check_scene(const zr_scene &s) {
     require(s.depth_mode == ZR_DEPTH_PLANE || s.depth_mode == ZR_DEPTH_INCREMENTAL,
             "render.depth: unknown value");
     require(finite(s.background, 3) && finite(s.ambient, 3), "background, ambient: must be finite");
+    require(s.threads >= 0 && s.threads <= 256, "threads: must be 0 (one per core) .. 256");
     check_camera(s.camera);
     require(s.n_lights == 0 || s.lights, "lights: NULL");
     require(s.n_objects == 0 || s.objects, "objects: NULL");
@@ -128,12 +183,22 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.sw = f.width * f.n;
         f.sh = f.height * f.n;
         f.guard = double((1 << 22) / std::max(f.width, f.height) - 1);
+        f.band_rows = 16;
+        f.threads = scene->threads > 0 ? scene->threads
+                                       : int(std::max(1u, std::min(64u, std::thread::hardware_concurrency())));
         f.camera = zr::make_camera(scene->camera, f.width, f.height);
         f.lights = zr::expand_lights(scene->lights, scene->n_lights);
         f.ambient = zr::dvec3(scene->ambient[0], scene->ambient[1], scene->ambient[2]);
         f.background = zr::dvec3(scene->background[0], scene->background[1], scene->background[2]);
         f.stats.lights_expanded = f.lights.size();
 
+        uint64_t positions = 0, triangles = 0;
+        for (uint64_t i = 0; i < scene->n_objects; ++i) {
+            positions += scene->objects[i].n_positions;
+            triangles += scene->objects[i].n_triangles;
+        }
+        f.vertices.reserve(positions);  // once: growing it per object would copy it per object
+        f.triangles.reserve(triangles);
         double setup = 0, cull = 0;
         for (uint64_t i = 0; i < scene->n_objects; ++i) {
             const zr_object &o = scene->objects[i];
@@ -152,12 +217,9 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         }
         f.stats.seconds_setup = setup;
         f.stats.seconds_cull_clip = cull;
-        zr::rasterize(f);
-        f.stats.seconds_raster = zr::seconds_since(clock);
-        zr::shade_samples(f);
-        f.stats.seconds_shade = zr::seconds_since(clock);
-        zr::resolve(f, *target);
-        f.stats.seconds_resolve = zr::seconds_since(clock);
+        zr::setup_triangles(f);
+        f.stats.seconds_cull_clip += zr::seconds_since(clock);
+        zr::run_bands(f, *target);
         if (stats) *stats = f.stats;
     });
 }

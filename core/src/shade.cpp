@@ -110,18 +110,18 @@ uint8_t quantize(double c, bool srgb) {
 }  // namespace
 
 // Deferred: only the sample's nearest triangle is lit, once, whatever the overdraw.
-void shade_samples(Frame &f) {
-    f.pixel_sum.assign(size_t(f.width) * size_t(f.height), dvec3(0));
-    for (int64_t r = 0; r < f.sh; ++r)
+void shade_band(const Frame &f, Band &b) {
+    b.pixel_sum.assign(size_t(b.rows) * size_t(f.width), dvec3(0));
+    const int64_t first = int64_t(b.row0) * f.n;
+    for (int64_t r = 0; r < int64_t(b.rows) * f.n; ++r)
         for (int64_t k = 0; k < f.sw; ++k) {
-            size_t s = size_t(r) * size_t(f.sw) + size_t(k);
-            uint32_t t = f.owner[s];
+            uint32_t t = b.owner[size_t(r) * size_t(f.sw) + size_t(k)];
             dvec3 c = f.background;
             if (t != kNoTriangle) {
-                c = shade_sample(f, t, k, r);
-                f.stats.samples_shaded++;
+                c = shade_sample(f, t, k, first + r);
+                b.samples_shaded++;
             }
-            f.pixel_sum[size_t(r / f.n) * size_t(f.width) + size_t(k / f.n)] += c;
+            b.pixel_sum[size_t(r / f.n) * size_t(f.width) + size_t(k / f.n)] += c;
         }
 }
 
@@ -133,30 +133,28 @@ double eye_depth(const Frame &f, double q) {
     return f.camera.ortho ? f.camera.far_plane - q : 1.0 / (q + 1.0 / f.camera.far_plane);
 }
 
-void resolve_depth(const Frame &f, double *out) {
-    for (int j = 0; j < f.height; ++j)
-        for (int i = 0; i < f.width; ++i) {
-            double nearest = -std::numeric_limits<double>::infinity();
-            for (int b = 0; b < f.n; ++b)
-                for (int a = 0; a < f.n; ++a)
-                    nearest = std::max(nearest, f.depth[size_t(j * f.n + b) * size_t(f.sw) + size_t(i * f.n + a)]);
-            out[size_t(j) * size_t(f.width) + size_t(i)] = eye_depth(f, nearest);
-        }
-}
-
 }  // namespace
 
-void resolve(const Frame &f, const zr_target &target) {
+void resolve_band(const Frame &f, const Band &b, const zr_target &target) {
     const double inv = 1.0 / double(f.n * f.n);
     const bool srgb = f.scene.encoding == ZR_ENCODE_SRGB;
-    for (size_t p = 0; p < f.pixel_sum.size(); ++p) {
-        dvec3 mean = f.pixel_sum[p] * inv;
+    const size_t first = size_t(b.row0) * size_t(f.width);
+    for (size_t p = 0; p < b.pixel_sum.size(); ++p) {
+        dvec3 mean = b.pixel_sum[p] * inv;
         for (int c = 0; c < 3; ++c) {
-            target.rgb8[3 * p + c] = quantize(mean[c], srgb);
-            if (target.linear) target.linear[3 * p + c] = float(mean[c]);
+            target.rgb8[3 * (first + p) + c] = quantize(mean[c], srgb);
+            if (target.linear) target.linear[3 * (first + p) + c] = float(mean[c]);
         }
     }
-    if (target.depth) resolve_depth(f, target.depth);
+    if (!target.depth) return;
+    for (int j = 0; j < b.rows; ++j)
+        for (int i = 0; i < f.width; ++i) {
+            double nearest = -std::numeric_limits<double>::infinity();
+            for (int y = 0; y < f.n; ++y)
+                for (int x = 0; x < f.n; ++x)
+                    nearest = std::max(nearest, b.depth[size_t(j * f.n + y) * size_t(f.sw) + size_t(i * f.n + x)]);
+            target.depth[first + size_t(j) * size_t(f.width) + size_t(i)] = eye_depth(f, nearest);
+        }
 }
 
 }  // namespace zr

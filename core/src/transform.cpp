@@ -105,7 +105,6 @@ bool transform_object(Frame &f, uint32_t index, dmat3 &normal_to_world) {
     std::vector<dvec3> derived;
     if (!o.normals) derived = face_weighted_normals(o);
     const dmat4 &view_proj = f.camera.view_proj;
-    f.vertices.reserve(f.vertices.size() + o.n_positions);
     for (uint64_t i = 0; i < o.n_positions; ++i) {
         Vertex v;
         dvec3 p(o.positions[3 * i], o.positions[3 * i + 1], o.positions[3 * i + 2]);

@@ -51,7 +51,7 @@ class RenderResult:
     stats: Stats
 
 
-def _pack(scene: Scene, keep: list):
+def _pack(scene: Scene, keep: list, threads: int):
     """The zr_scene for a Scene; keep holds every buffer the structs point into."""
     ffi = _core.ffi
     s = ffi.new("zr_scene *")
@@ -91,18 +91,23 @@ def _pack(scene: Scene, keep: list):
     r = scene.render
     s.cull, s.shading, s.specular = _CULL[r.cull], _SHADING[r.shading], _SPECULAR[r.specular]
     s.samples, s.encoding, s.depth_mode = r.samples, _ENCODING[r.encoding], _DEPTH[r.depth]
+    s.threads = threads
     return s
 
 
-def render_result(scene, *, linear: bool = False, depth: bool = False) -> RenderResult:
+def render_result(scene, *, linear: bool = False, depth: bool = False, threads: int = 0) -> RenderResult:
     """Render and return the image, optionally the linear float image and the depth, and the stats.
 
-    The GIL is released while the core runs, so threads render in parallel.
+    threads: the core's workers for this render, 0 for one per core; the image does not
+    depend on it. The GIL is released while the core runs, so Python threads render in
+    parallel too.
     """
+    if isinstance(threads, bool) or not isinstance(threads, int) or not 0 <= threads <= 256:
+        raise ValueError(f"threads: expected an integer 0 .. 256, got {threads!r}")
     scene = load(scene)
     ffi, lib = _core.ffi, _core.lib
     keep: list = []
-    packed = _pack(scene, keep)
+    packed = _pack(scene, keep, threads)
     image = np.empty((scene.height, scene.width, 3), dtype=np.uint8)
     hdr = np.empty((scene.height, scene.width, 3), dtype=np.float32) if linear else None
     z = np.empty((scene.height, scene.width)) if depth else None
@@ -122,6 +127,6 @@ def render_result(scene, *, linear: bool = False, depth: bool = False) -> Render
     return RenderResult(image, hdr, z, Stats(**{f.name: getattr(stats, f.name) for f in fields(Stats)}))
 
 
-def render(scene) -> np.ndarray:
+def render(scene, *, threads: int = 0) -> np.ndarray:
     """The scene as an (H, W, 3) uint8 RGB array, row 0 at the top."""
-    return render_result(scene).image
+    return render_result(scene, threads=threads).image

@@ -130,6 +130,17 @@ def test_body_that_is_not_json_is_415(client):
 def test_bad_query_parameter_is_422_naming_it(client):
     r = client.post("/render?format=bmp", json={})
     assert r.status_code == 422 and r.json()["field"] == "query.format"
+    r = client.post("/render?compression=12", json={})
+    assert r.status_code == 422 and r.json()["field"] == "query.compression"
+
+
+def test_png_compression_level_trades_size_for_time(client):
+    doc = lit_spheres(160, 120)
+    sizes = [len(client.post(f"/render?compression={level}", json=doc).content) for level in (0, 1, 9)]
+    assert sizes[0] > sizes[1] >= sizes[2]
+    for level in (0, 9):
+        r = client.post(f"/render?compression={level}", json=doc)
+        np.testing.assert_array_equal(zraster.decode(r.content), zraster.render(doc))
 
 
 def test_declared_content_length_over_the_limit_is_413_before_reading(client):
@@ -139,8 +150,8 @@ def test_declared_content_length_over_the_limit_is_413_before_reading(client):
 
 
 def test_settings_from_environment():
-    s = Settings.from_env({"ZRASTER_MAX_SIDE": "64", "ZRASTER_MAX_TRIANGLES": "10"})
-    assert (s.max_side, s.max_triangles, s.max_body_bytes) == (64, 10, Settings().max_body_bytes)
+    s = Settings.from_env({"ZRASTER_MAX_SIDE": "64", "ZRASTER_MAX_TRIANGLES": "10", "ZRASTER_RENDER_THREADS": "0"})
+    assert (s.max_side, s.max_triangles, s.max_body_bytes, s.render_threads) == (64, 10, Settings().max_body_bytes, 0)
     with pytest.raises(ValueError, match="ZRASTER_MAX_SIDE: expected an integer"):
         Settings.from_env({"ZRASTER_MAX_SIDE": "big"})
 
@@ -156,7 +167,9 @@ def _free_port() -> int:
 @pytest.fixture(scope="module")
 def server():
     port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "zraster", "serve", "--port", str(port),
+    # One core worker per render, so that two requests at once can only use both cores
+    # if the GIL is released around the core.
+    proc = subprocess.Popen([sys.executable, "-m", "zraster", "serve", "--port", str(port), "--render-threads", "1",
                              "--max-side", "2048", "--max-triangles", "200000", "--log-level", "warning"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=dict(os.environ))
     url = f"http://127.0.0.1:{port}"

@@ -109,6 +109,8 @@ typedef struct zr_object {
     uint64_t n_triangles;
     double matrix[16];         /* model matrix, row-major, affine, invertible */
     zr_material material;
+    int32_t convex;            /* 1 if closed and convex, or a single convex polygon: alone in
+                                  a scene with culling on, it needs no depth buffer */
 } zr_object;
 
 typedef struct zr_scene {
@@ -143,6 +145,11 @@ typedef struct zr_stats {
     uint64_t fragments_passed;    /* of those, the ones nearer than before */
     uint64_t samples_shaded;      /* visible samples lit, each exactly once */
     uint64_t lights_expanded;     /* point lights after expanding area lights */
+    uint64_t lighting_evaluations;/* calls of the illumination model (flat: one per
+                                     triangle, gouraud: one per vertex and side) */
+    uint64_t specular_evaluations;/* light-point pairs with ks > 0 and N.L > 0 */
+    uint64_t bands_cleared;       /* bands no triangle touches: filled, not rendered */
+    uint64_t depth_buffer;        /* 1 if a depth buffer was used, 0 if none was needed */
     double seconds_setup;         /* lights, matrices, vertex transform */
     double seconds_cull_clip;     /* back faces, view volume, clipping */
     /* The bands are rasterized, shaded and resolved in parallel: these three split

@@ -163,10 +163,10 @@ void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first,
             const Vertex &va = f.vertices[idx[0]], &vb = f.vertices[idx[1]],
                          &vc = f.vertices[idx[2]];
             dvec3 centroid = (va.world + vb.world + vc.world) / 3.0;
-            f.flat_color.push_back(illuminate(f, o.material, centroid, back ? -n : n));
+            f.flat_color.push_back(illuminate(f, o.material, centroid, back ? -n : n, f.lighting));
             out.face = uint32_t(f.flat_color.size() - 1);
         } else if (f.scene.shading == ZR_SHADE_GOURAUD) {
-            for (uint32_t i : idx) vertex_color(f, o.material, f.vertices[i], back);
+            for (uint32_t i : idx) vertex_color(f, o.material, f.vertices[i], back, f.lighting);
         }
 
         if (!((oa | ob | oc) & (kNear | kGuard))) {

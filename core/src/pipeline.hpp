@@ -82,6 +82,11 @@ struct Triangle {
     int32_t k0 = 0, k1 = -1, r0 = 0, r1 = -1;
 };
 
+// Counts what the lighting did, per band or for the serial stages.
+struct LightingCount {
+    uint64_t evaluations = 0, specular = 0;
+};
+
 // One band of pixel rows, rasterized, shaded and resolved by one worker at a time;
 // the band partition is fixed, so the image is the same for any number of threads.
 struct Band {
@@ -90,6 +95,8 @@ struct Band {
     std::vector<uint32_t> owner;      // per sample, the nearest triangle
     std::vector<dvec3> pixel_sum;     // per pixel, the sum of its samples' intensities
     uint64_t fragments_tested = 0, fragments_passed = 0, samples_shaded = 0;
+    LightingCount lighting;
+    uint64_t cleared = 0;
     double seconds_raster = 0, seconds_shade = 0, seconds_resolve = 0;
 };
 
@@ -105,6 +112,7 @@ struct Frame {
 
     int band_rows;    // pixel rows per band
     int threads;      // workers for the bands
+    bool depth_test;  // false: a lone convex object, whose visible faces never overlap
 
     std::vector<Vertex> vertices;
     std::vector<Triangle> triangles;
@@ -112,6 +120,7 @@ struct Frame {
     std::vector<std::vector<uint32_t>> bins;  // per band, its triangles in scene order
 
     zr_stats stats{};
+    LightingCount lighting;  // of the serial stages: flat faces, gouraud vertices
 
     explicit Frame(const zr_scene &s) : scene(s) {}
 };
@@ -124,12 +133,13 @@ void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first_vertex,
                           const dmat3 &normal_to_world);                   // clip.cpp
 bool project_vertex(const Frame &f, Vertex &v);            // clip.cpp
 void setup_triangles(Frame &f);                            // raster.cpp: orientation, bounds, bins
-void raster_band(const Frame &f, Band &b);                 // raster.cpp
+void raster_band(const Frame &f, Band &b, bool keep_depth); // raster.cpp
 void shade_band(const Frame &f, Band &b);                  // shade.cpp
 void resolve_band(const Frame &f, const Band &b, const zr_target &target);  // shade.cpp
+void clear_band(const Frame &f, const Band &b, const zr_target &target);    // shade.cpp
 
 // Lighting helpers the clipper and the shader share.
-dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 position, dvec3 normal);
-dvec3 vertex_color(const Frame &f, const zr_material &m, Vertex &v, bool back);
+dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 position, dvec3 normal, LightingCount &count);
+dvec3 vertex_color(const Frame &f, const zr_material &m, Vertex &v, bool back, LightingCount &count);
 
 }  // namespace zr

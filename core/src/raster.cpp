@@ -48,6 +48,7 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
     const double dq_dx = (q[0] * e[0].step_x + q[1] * e[1].step_x + q[2] * e[2].step_x) * inv_area;
     const double dq_dy = (q[0] * e[0].step_y + q[1] * e[1].step_y + q[2] * e[2].step_y) * inv_area;
     const bool incremental = f.scene.depth_mode == ZR_DEPTH_INCREMENTAL;
+    const bool keep_depth = !b.depth.empty();
 
     bool have_start = false;  // incremental: depth at the previous row's first covered sample
     int64_t start_k = 0, start_r = 0;
@@ -74,11 +75,19 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
                 }
                 in_span = true;
                 size_t s = row + size_t(k);
-                b.fragments_tested++;
-                if (depth >= 0 && depth > b.depth[s]) {  // strict: ties keep the earlier triangle
-                    b.depth[s] = depth;
-                    b.owner[s] = t;
-                    b.fragments_passed++;
+                if (!f.depth_test) {  // no two visible faces overlap: only the far plane decides
+                    if (depth >= 0) {
+                        if (keep_depth) b.depth[s] = depth;
+                        b.owner[s] = t;
+                        b.fragments_passed++;
+                    }
+                } else {
+                    b.fragments_tested++;
+                    if (depth >= 0 && depth > b.depth[s]) {  // strict: ties keep the earlier triangle
+                        b.depth[s] = depth;
+                        b.owner[s] = t;
+                        b.fragments_passed++;
+                    }
                 }
             } else if (in_span) {
                 break;  // a convex triangle covers one run per row
@@ -118,9 +127,10 @@ void setup_triangles(Frame &f) {
     }
 }
 
-void raster_band(const Frame &f, Band &b) {
+void raster_band(const Frame &f, Band &b, bool keep_depth) {
     const size_t samples = size_t(b.rows) * size_t(f.n) * size_t(f.sw);
-    b.depth.assign(samples, -std::numeric_limits<double>::infinity());
+    if (f.depth_test || keep_depth) b.depth.assign(samples, -std::numeric_limits<double>::infinity());
+    else b.depth.clear();
     b.owner.assign(samples, kNoTriangle);
     const int64_t first = int64_t(b.row0) * f.n, last = int64_t(b.row0 + b.rows) * f.n - 1;
     for (uint32_t t : f.bins[size_t(b.row0 / f.band_rows)]) {

@@ -104,7 +104,13 @@ void run_bands(Frame &f, const zr_target &target) {
                 b.row0 = i * f.band_rows;
                 b.rows = std::min(f.band_rows, f.height - b.row0);
                 Clock::time_point t0 = Clock::now();
-                raster_band(f, b);
+                if (f.bins[size_t(i)].empty()) {
+                    clear_band(f, b, target);
+                    b.cleared++;
+                    b.seconds_resolve += std::chrono::duration<double>(Clock::now() - t0).count();
+                    continue;
+                }
+                raster_band(f, b, target.depth != nullptr);
                 Clock::time_point t1 = Clock::now();
                 shade_band(f, b);
                 Clock::time_point t2 = Clock::now();
@@ -130,6 +136,9 @@ void run_bands(Frame &f, const zr_target &target) {
         f.stats.fragments_tested += b.fragments_tested;
         f.stats.fragments_passed += b.fragments_passed;
         f.stats.samples_shaded += b.samples_shaded;
+        f.stats.lighting_evaluations += b.lighting.evaluations;
+        f.stats.specular_evaluations += b.lighting.specular;
+        f.stats.bands_cleared += b.cleared;
         busy += b.seconds_raster + b.seconds_shade + b.seconds_resolve;
     }
     double scale = busy > 0 ? wall / busy : 0;
@@ -184,6 +193,7 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.sh = f.height * f.n;
         f.guard = double((1 << 22) / std::max(f.width, f.height) - 1);
         f.band_rows = 16;
+        f.depth_test = !(scene->n_objects == 1 && scene->objects[0].convex && scene->cull != ZR_CULL_NONE);
         f.threads = scene->threads > 0 ? scene->threads
                                        : int(std::max(1u, std::min(64u, std::thread::hardware_concurrency())));
         f.camera = zr::make_camera(scene->camera, f.width, f.height);
@@ -217,9 +227,12 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         }
         f.stats.seconds_setup = setup;
         f.stats.seconds_cull_clip = cull;
+        f.stats.lighting_evaluations = f.lighting.evaluations;
+        f.stats.specular_evaluations = f.lighting.specular;
         zr::setup_triangles(f);
         f.stats.seconds_cull_clip += zr::seconds_since(clock);
         zr::run_bands(f, *target);
+        f.stats.depth_buffer = f.depth_test && f.stats.bands_cleared < f.bins.size() ? 1 : 0;
         if (stats) *stats = f.stats;
     });
 }

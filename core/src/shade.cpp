@@ -35,7 +35,8 @@ std::vector<PointLight> expand_lights(const zr_light *lights, uint64_t n) {
     return out;
 }
 
-dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 P, dvec3 N) {
+dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 P, dvec3 N, LightingCount &count) {
+    count.evaluations++;
     const dvec3 C(m.color[0], m.color[1], m.color[2]);
     const dvec3 V = f.camera.ortho ? f.camera.to_eye : safe_normalize(f.camera.eye - P);
     const bool blinn = f.scene.specular == ZR_SPEC_BLINN;
@@ -44,6 +45,11 @@ dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 P, dvec3 N) {
         dvec3 L = light.directional ? light.to_light : safe_normalize(light.position - P);
         double n_dot_l = glm::dot(N, L);
         if (!(n_dot_l > 0)) continue;  // unlit side, zero normal, or light at the point
+        if (!(m.ks > 0)) {
+            I += light.intensity * (m.kd * C * n_dot_l);
+            continue;
+        }
+        count.specular++;
         double s;
         if (blinn) {
             dvec3 H = safe_normalize(L + V);  // the halfway vector
@@ -57,10 +63,10 @@ dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 P, dvec3 N) {
     return I;
 }
 
-dvec3 vertex_color(const Frame &f, const zr_material &m, Vertex &v, bool back) {
+dvec3 vertex_color(const Frame &f, const zr_material &m, Vertex &v, bool back, LightingCount &count) {
     int side = back ? 1 : 0;
     if (!(v.lit & (1u << side))) {
-        v.color[side] = illuminate(f, m, v.world, back ? -v.normal : v.normal);
+        v.color[side] = illuminate(f, m, v.world, back ? -v.normal : v.normal, count);
         v.lit |= uint8_t(1u << side);
     }
     return v.color[side];
@@ -82,7 +88,7 @@ void sample_weights(const Frame &f, const Vertex *v[3], int64_t k, int64_t r, do
     for (int i = 0; i < 3; ++i) w[i] /= sum;
 }
 
-dvec3 shade_sample(const Frame &f, uint32_t t, int64_t k, int64_t r) {
+dvec3 shade_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, LightingCount &count) {
     const Triangle &tri = f.triangles[t];
     if (f.scene.shading == ZR_SHADE_FLAT) return f.flat_color[tri.face];
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
@@ -94,7 +100,7 @@ dvec3 shade_sample(const Frame &f, uint32_t t, int64_t k, int64_t r) {
     }
     dvec3 P = w[0] * v[0]->world + w[1] * v[1]->world + w[2] * v[2]->world;
     dvec3 N = safe_normalize(w[0] * v[0]->normal + w[1] * v[1]->normal + w[2] * v[2]->normal);
-    return illuminate(f, f.scene.objects[tri.object].material, P, tri.back ? -N : N);
+    return illuminate(f, f.scene.objects[tri.object].material, P, tri.back ? -N : N, count);
 }
 
 double srgb_encode(double c) {
@@ -118,7 +124,7 @@ void shade_band(const Frame &f, Band &b) {
             uint32_t t = b.owner[size_t(r) * size_t(f.sw) + size_t(k)];
             dvec3 c = f.background;
             if (t != kNoTriangle) {
-                c = shade_sample(f, t, k, first + r);
+                c = shade_sample(f, t, k, first + r, b.lighting);
                 b.samples_shaded++;
             }
             b.pixel_sum[size_t(r / f.n) * size_t(f.width) + size_t(k / f.n)] += c;
@@ -134,6 +140,20 @@ double eye_depth(const Frame &f, double q) {
 }
 
 }  // namespace
+
+// A band no triangle touches is the lecture's refresh buffer at its initial value.
+void clear_band(const Frame &f, const Band &b, const zr_target &target) {
+    const bool srgb = f.scene.encoding == ZR_ENCODE_SRGB;
+    const uint8_t code[3] = {quantize(f.background.r, srgb), quantize(f.background.g, srgb),
+                             quantize(f.background.b, srgb)};
+    const size_t first = size_t(b.row0) * size_t(f.width), count = size_t(b.rows) * size_t(f.width);
+    for (size_t p = first; p < first + count; ++p)
+        for (int c = 0; c < 3; ++c) {
+            target.rgb8[3 * p + c] = code[c];
+            if (target.linear) target.linear[3 * p + c] = float(f.background[c]);
+        }
+    if (target.depth) std::fill(target.depth + first, target.depth + first + count, std::numeric_limits<double>::infinity());
+}
 
 void resolve_band(const Frame &f, const Band &b, const zr_target &target) {
     const double inv = 1.0 / double(f.n * f.n);

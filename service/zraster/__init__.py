@@ -12,6 +12,7 @@ from importlib.metadata import PackageNotFoundError, version as _version
 
 from ._core import CORE_VERSION, CoreError
 from .color import SPACES, convert
+from . import image
 from .image import decode, encode
 from .render import RenderResult, Stats, render, render_result
 from .scene import Limits, Scene, SceneError, SceneTooLarge, load
@@ -22,9 +23,9 @@ except PackageNotFoundError:  # running from a source tree without installing
     __version__ = CORE_VERSION
 
 
-def render_png(scene) -> bytes:
-    """The scene rendered and encoded as PNG by OpenImageIO."""
-    return encode(render(scene), "png")
+def render_png(scene, *, compression: int = image.PNG_COMPRESSION, threads: int = 0) -> bytes:
+    """The scene rendered and encoded as PNG by OpenImageIO (compression: zlib level 0 .. 9)."""
+    return encode(render(scene, threads=threads), "png", compression=compression)
 
 
 __all__ = ["CORE_VERSION", "CoreError", "Limits", "RenderResult", "SPACES", "Scene", "SceneError",

@@ -24,7 +24,7 @@ from fastapi.responses import JSONResponse, Response
 from . import __version__, schema
 from ._core import CORE_VERSION
 from .color import convert
-from .image import FORMATS, encode
+from .image import FORMATS, PNG_COMPRESSION, encode
 from .render import render_result
 from .scene import Limits, SceneError, SceneTooLarge, load, parse_json
 
@@ -37,6 +37,7 @@ class Settings:
     max_side: int = 8192
     max_samples: int = 4096 * 4096  # width * height * render.samples
     max_triangles: int = 4_000_000
+    render_threads: int = 0  # the core's workers per render; 0 = one per core
 
     @classmethod
     def from_env(cls, env=os.environ) -> "Settings":
@@ -49,8 +50,8 @@ class Settings:
                 values[f.name] = int(raw)
             except ValueError:
                 raise ValueError(f"ZRASTER_{f.name.upper()}: expected an integer, got {raw!r}") from None
-            if values[f.name] < 1:
-                raise ValueError(f"ZRASTER_{f.name.upper()}: must be >= 1, got {raw}")
+            if values[f.name] < (0 if f.name == "render_threads" else 1):
+                raise ValueError(f"ZRASTER_{f.name.upper()}: must be >= {0 if f.name == 'render_threads' else 1}, got {raw}")
         return cls(**values)
 
     def limits(self) -> Limits:
@@ -166,13 +167,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                "content": {media: {} for media in FORMATS.values()}}, **ERRORS},
               summary="Render a scene to PNG, EXR (linear float) or TIFF")
     def render_route(body: bytes = Depends(json_body),
-                     format: Literal["png", "exr", "tiff"] = Query("png", description="png, exr or tiff")):
+                     format: Literal["png", "exr", "tiff"] = Query("png", description="png, exr or tiff"),
+                     compression: int = Query(PNG_COMPRESSION, ge=0, le=9,
+                                              description="PNG zlib level: 0 fastest .. 9 smallest")):
         start = time.perf_counter()
         scene = load(body, settings.limits())
         parsed = time.perf_counter()
-        result = render_result(scene, linear=format == "exr")
+        result = render_result(scene, linear=format == "exr", threads=min(settings.render_threads, 256))
         rendered = time.perf_counter()
-        data = encode(result.linear if format == "exr" else result.image, format)
+        data = encode(result.linear if format == "exr" else result.image, format, compression=compression)
         encoded = time.perf_counter() - rendered
         headers = {"Server-Timing": _server_timing(parsed - start, result.stats, encoded),
                    "X-Zraster-Stats": json.dumps(result.stats.as_dict())}

@@ -15,7 +15,7 @@ def _serve(args) -> int:
     import uvicorn
 
     # Workers are separate processes: the limits reach them through the environment.
-    for name in ("max_body_bytes", "max_side", "max_samples", "max_triangles"):
+    for name in ("max_body_bytes", "max_side", "max_samples", "max_triangles", "render_threads"):
         value = getattr(args, name)
         if value is not None:
             os.environ[f"ZRASTER_{name.upper()}"] = str(value)
@@ -81,6 +81,8 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--max-side", type=int, help="largest width or height (ZRASTER_MAX_SIDE)")
     s.add_argument("--max-samples", type=int, help="largest width*height*samples (ZRASTER_MAX_SAMPLES)")
     s.add_argument("--max-triangles", type=int, help="most triangles in a scene (ZRASTER_MAX_TRIANGLES)")
+    s.add_argument("--render-threads", type=int,
+                   help="core workers per render, 0 = one per core (ZRASTER_RENDER_THREADS)")
     s.set_defaults(run=_serve)
 
     r = sub.add_parser("render", help="render a scene file")

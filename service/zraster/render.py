@@ -33,6 +33,10 @@ class Stats:
     fragments_passed: int
     samples_shaded: int
     lights_expanded: int
+    lighting_evaluations: int
+    specular_evaluations: int
+    bands_cleared: int
+    depth_buffer: int
     seconds_setup: float
     seconds_cull_clip: float
     seconds_raster: float
@@ -86,6 +90,7 @@ def _pack(scene: Scene, keep: list, threads: int):
         m = o.material
         dst.material.color = list(m.color)
         dst.material.ka, dst.material.kd, dst.material.ks, dst.material.ns = m.ka, m.kd, m.ks, m.ns
+        dst.convex = int(o.convex)
     s.objects, s.n_objects = objects, len(scene.objects)
 
     r = scene.render

@@ -82,6 +82,7 @@ class Object:
     normals: np.ndarray | None
     matrix: np.ndarray
     material: Material
+    convex: bool = False  # a primitive: closed and convex (or one flat square)
 
 
 @dataclass(frozen=True)
@@ -405,7 +406,7 @@ class _Reader:
             positions, triangles, normals = self.primitive(d["primitive"], f"{path}.primitive", primitives)
         return Object(positions, triangles, normals,
                       self.transform(d.get("transform", {}), f"{path}.transform"),
-                      self.material(d.get("material", {}), f"{path}.material"))
+                      self.material(d.get("material", {}), f"{path}.material"), convex="primitive" in d)
 
     def mesh(self, value: Any, path: str):
         d = self.fields(value, path, ("positions", "triangles", "normals"))

@@ -8,11 +8,7 @@ namespace zr {
 
 namespace {
 
-enum : unsigned {
-    kNear = 1, kFar = 2, kLeft = 4, kRight = 8, kBottom = 16, kTop = 32,
-    kGuard = 64,  // beyond the guard band: fixed point would overflow
-};
-constexpr unsigned kFrustum = kNear | kFar | kLeft | kRight | kBottom | kTop;
+}  // namespace
 
 unsigned outcode(const dvec4 &c, double guard) {
     unsigned o = 0;
@@ -25,6 +21,8 @@ unsigned outcode(const dvec4 &c, double guard) {
     if (!(std::fabs(c.x) <= guard * c.w && std::fabs(c.y) <= guard * c.w)) o |= kGuard;
     return o;
 }
+
+namespace {
 
 // det[x y w] of the clip-space vertices: > 0 is counter-clockwise in NDC, a front
 // face. It is the lecture's C of the face plane in viewing coordinates, up to a
@@ -99,6 +97,7 @@ bool project_once(const Frame &f, Vertex &v) {
 }
 
 uint32_t add_vertex(Frame &f, Vertex v) {
+    v.code = uint8_t(outcode(v.clip, f.guard));
     project_vertex(f, v);
     f.vertices.push_back(v);
     return uint32_t(f.vertices.size() - 1);
@@ -147,7 +146,7 @@ void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first,
             f.stats.triangles_culled++;
             continue;
         }
-        unsigned oa = outcode(a, f.guard), ob = outcode(b, f.guard), oc = outcode(c, f.guard);
+        unsigned oa = f.vertices[idx[0]].code, ob = f.vertices[idx[1]].code, oc = f.vertices[idx[2]].code;
         if (oa & ob & oc & kFrustum) {
             f.stats.triangles_outside++;
             continue;

@@ -30,6 +30,13 @@ constexpr int64_t kSubpixel = int64_t(1) << kSubpixelBits;
 constexpr double kGuardPixels = double(1 << 21);
 constexpr uint32_t kNoTriangle = 0xffffffffu;
 
+// Which planes a clip-space point is beyond (clip.cpp's outcode).
+enum : unsigned {
+    kNear = 1, kFar = 2, kLeft = 4, kRight = 8, kBottom = 16, kTop = 32,
+    kGuard = 64,  // beyond the guard band: fixed point would overflow
+};
+constexpr unsigned kFrustum = kNear | kFar | kLeft | kRight | kBottom | kTop;
+
 // Zero stays zero (a zero normal gets ambient light only); huge vectors do not overflow.
 dvec3 safe_normalize(dvec3 v);
 
@@ -64,6 +71,7 @@ struct Vertex {
     dvec3 normal;     // world space, unit or zero
     dvec3 color[2];   // gouraud: lit front [0] and flipped-normal back [1]
     uint8_t lit = 0;  // bit s set when color[s] is valid
+    uint8_t code = 0;            // outcode of clip
     bool projected = false;
     bool representable = false;  // finite and within the fixed-point range once projected
     int64_t X = 0, Y = 0;  // window position in 1/kSubpixel px
@@ -132,6 +140,7 @@ bool transform_object(Frame &f, uint32_t object, dmat3 &normal_to_world);  // tr
 void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first_vertex,
                           const dmat3 &normal_to_world);                   // clip.cpp
 bool project_vertex(const Frame &f, Vertex &v);            // clip.cpp
+unsigned outcode(const dvec4 &c, double guard);            // clip.cpp
 void setup_triangles(Frame &f);                            // raster.cpp: orientation, bounds, bins
 void raster_band(const Frame &f, Band &b, bool keep_depth); // raster.cpp
 void shade_band(const Frame &f, Band &b);                  // shade.cpp

@@ -1,5 +1,6 @@
 // Raster + depth stage: coverage of the sample grid by exact integer edge
 // functions with the top-left rule, and the depth buffer (larger = nearer).
+#include "parallel.hpp"
 #include "pipeline.hpp"
 
 #include <algorithm>
@@ -101,29 +102,38 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
 
 void setup_triangles(Frame &f) {
     const int64_t step = kSubpixel / f.n, offset = step / 2;
+    // Each triangle's orientation and bounds, shared out among the workers ...
+    parallel_for(f.threads, f.triangles.size(), 32768, [&](size_t begin, size_t end) {
+        for (size_t t = begin; t < end; ++t) {
+            Triangle &tri = f.triangles[t];
+            const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
+            int64_t area = (v[1]->X - v[0]->X) * (v[2]->Y - v[0]->Y) - (v[1]->Y - v[0]->Y) * (v[2]->X - v[0]->X);
+            if (area == 0) continue;  // collapsed onto a line by snapping: covers no sample
+            if (area < 0) {
+                std::swap(tri.v[1], tri.v[2]);
+                std::swap(v[1], v[2]);
+                area = -area;
+            }
+            int64_t lo_x = std::min({v[0]->X, v[1]->X, v[2]->X}), hi_x = std::max({v[0]->X, v[1]->X, v[2]->X});
+            int64_t lo_y = std::min({v[0]->Y, v[1]->Y, v[2]->Y}), hi_y = std::max({v[0]->Y, v[1]->Y, v[2]->Y});
+            int64_t k0 = std::max<int64_t>(0, ceil_div(lo_x - offset, step));
+            int64_t k1 = std::min<int64_t>(f.sw - 1, floor_div(hi_x - offset, step));
+            int64_t r0 = std::max<int64_t>(0, ceil_div(lo_y - offset, step));
+            int64_t r1 = std::min<int64_t>(f.sh - 1, floor_div(hi_y - offset, step));
+            if (k0 > k1 || r0 > r1) continue;
+            tri.area = area;
+            tri.k0 = int32_t(k0), tri.k1 = int32_t(k1), tri.r0 = int32_t(r0), tri.r1 = int32_t(r1);
+        }
+    });
+    // ... then into the bands' lists, in scene order.
     const int64_t band_samples = int64_t(f.band_rows) * f.n;
     f.bins.assign(size_t((f.height + f.band_rows - 1) / f.band_rows), {});
+    f.stats.triangles_rasterized += f.triangles.size();
     for (uint32_t t = 0; t < f.triangles.size(); ++t) {
-        Triangle &tri = f.triangles[t];
-        const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
-        f.stats.triangles_rasterized++;
-        int64_t area = (v[1]->X - v[0]->X) * (v[2]->Y - v[0]->Y) - (v[1]->Y - v[0]->Y) * (v[2]->X - v[0]->X);
-        if (area == 0) continue;  // collapsed onto a line by snapping: covers no sample
-        if (area < 0) {
-            std::swap(tri.v[1], tri.v[2]);
-            std::swap(v[1], v[2]);
-            area = -area;
-        }
-        int64_t lo_x = std::min({v[0]->X, v[1]->X, v[2]->X}), hi_x = std::max({v[0]->X, v[1]->X, v[2]->X});
-        int64_t lo_y = std::min({v[0]->Y, v[1]->Y, v[2]->Y}), hi_y = std::max({v[0]->Y, v[1]->Y, v[2]->Y});
-        int64_t k0 = std::max<int64_t>(0, ceil_div(lo_x - offset, step));
-        int64_t k1 = std::min<int64_t>(f.sw - 1, floor_div(hi_x - offset, step));
-        int64_t r0 = std::max<int64_t>(0, ceil_div(lo_y - offset, step));
-        int64_t r1 = std::min<int64_t>(f.sh - 1, floor_div(hi_y - offset, step));
-        if (k0 > k1 || r0 > r1) continue;
-        tri.area = area;
-        tri.k0 = int32_t(k0), tri.k1 = int32_t(k1), tri.r0 = int32_t(r0), tri.r1 = int32_t(r1);
-        for (int64_t band = r0 / band_samples; band <= r1 / band_samples; ++band) f.bins[size_t(band)].push_back(t);
+        const Triangle &tri = f.triangles[t];
+        if (tri.k0 > tri.k1) continue;
+        for (int64_t band = tri.r0 / band_samples; band <= tri.r1 / band_samples; ++band)
+            f.bins[size_t(band)].push_back(t);
     }
 }
 

@@ -1,4 +1,5 @@
 // Transform stage: camera and model matrices, vertices to world and clip space.
+#include "parallel.hpp"
 #include "pipeline.hpp"
 
 #include <glm/gtc/matrix_transform.hpp>
@@ -105,16 +106,22 @@ bool transform_object(Frame &f, uint32_t index, dmat3 &normal_to_world) {
     std::vector<dvec3> derived;
     if (!o.normals) derived = face_weighted_normals(o);
     const dmat4 &view_proj = f.camera.view_proj;
-    for (uint64_t i = 0; i < o.n_positions; ++i) {
-        Vertex v;
-        dvec3 p(o.positions[3 * i], o.positions[3 * i + 1], o.positions[3 * i + 2]);
-        v.world = dvec3(model * dvec4(p, 1));
-        v.clip = view_proj * dvec4(v.world, 1);
-        dvec3 n = o.normals ? dvec3(o.normals[3 * i], o.normals[3 * i + 1], o.normals[3 * i + 2])
-                            : derived[i];
-        v.normal = safe_normalize(normal_to_world * n);
-        f.vertices.push_back(v);
-    }
+    const size_t first = f.vertices.size();
+    f.vertices.resize(first + o.n_positions);
+    // Vertices are independent: the workers share them out, and each inside the near
+    // plane and the guard band is projected here once.
+    parallel_for(f.threads, o.n_positions, 16384, [&](size_t begin, size_t end) {
+        for (size_t i = begin; i < end; ++i) {
+            Vertex &v = f.vertices[first + i];
+            dvec3 p(o.positions[3 * i], o.positions[3 * i + 1], o.positions[3 * i + 2]);
+            v.world = dvec3(model * dvec4(p, 1));
+            v.clip = view_proj * dvec4(v.world, 1);
+            dvec3 n = o.normals ? dvec3(o.normals[3 * i], o.normals[3 * i + 1], o.normals[3 * i + 2]) : derived[i];
+            v.normal = safe_normalize(normal_to_world * n);
+            v.code = uint8_t(outcode(v.clip, f.guard));
+            if (!(v.code & (kNear | kGuard))) project_vertex(f, v);
+        }
+    });
     return true;
 }
 

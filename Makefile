@@ -7,7 +7,7 @@ PORT ?= 8000
 PY := $(VENV)/bin/python
 SOURCES := $(shell find core service -type f -not -path '*/__pycache__/*') CMakeLists.txt pyproject.toml
 
-.PHONY: serve test deps core-test pytest sanitize fuzz fuzz-slice stress openapi bench clean
+.PHONY: serve test deps core-test pytest sanitize fuzz fuzz-slice stress openapi bench bench-speed clean
 
 serve: deps
 	$(VENV)/bin/zraster serve --host $(HOST) --port $(PORT)
@@ -61,7 +61,13 @@ openapi: deps
 	$(PY) -m zraster.openapi > openapi/openapi.json
 
 bench: deps
+	$(PY) -m bench.accuracy --out docs
 	$(PY) -m bench.color_speed
+
+bench-speed: deps
+	scripts/install-system-deps.sh speed
+	$(PY) -m pip install -q ".[speed]"
+	$(PY) -m bench.speed --out docs
 
 clean:
 	rm -rf build $(VENV)

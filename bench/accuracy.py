@@ -227,8 +227,10 @@ renders in one process, so compare them with each other, not across machines.
 The reference is an independent float64 renderer (`tests/reference.py`) at 64 samples per
 pixel (8 x 8): the error of 1 sample per pixel is mostly aliasing at edges, which 4 and 16
 samples reduce. The depth error compares the core's per-pixel eye depth with the
-reference's at the same sample positions (1 sample); it comes from snapping vertices to
-1/256 px, which moves a steep plane's depth by its gradient times at most 1/512 px.
+reference's at the same sample positions (1 sample). Depth is interpolated on the plane
+through the unsnapped vertices, so it is exact to rounding where both renderers see the same
+triangle; what remains (1e-6 on curved meshes) is at silhouettes, where snapping vertices to
+1/256 px hands an edge sample to the neighbouring triangle.
 
 ![time against error](images/accuracy.png)
 
@@ -239,10 +241,17 @@ The second table is measured by rendering two parallel screen-filling surfaces a
 and d (1 + s), facing the camera or tilted by 45 and 75 degrees, at 0.1%, 10%, 50% and 90% of
 the way from near to far, in both draw orders and both depth modes, and taking the smallest
 power of ten s at which the nearer wins at every pixel in all of them. The depth buffer holds
-1/w - 1/far (perspective) or far - distance (orthographic) in double precision, and the depth
-at a sample is interpolated from exact integer edge functions, so its precision is relative
-to the distance and hardly depends on far/near; the incremental mode's accumulated steps cost
-little in double precision.
+1/w - 1/far (perspective) or far - distance (orthographic) in double precision, on the plane
+through the unsnapped vertices, so the precision is relative to the distance and hardly
+depends on far/near; the incremental mode's accumulated steps cost little in double precision.
+
+**Documented depth precision: the nearer surface always wins when two surfaces are at least
+1e-11 of their distance apart**, for far/near up to 1e7, both projections, both depth modes,
+surfaces tilted up to 75 degrees. The grid above finds 1e-12 at worst; `tests/test_stress.py`
+(`test_separated_surfaces_win_by_depth_in_any_draw_order`) checks 1e-11 on random
+configurations in every CI run, and 4000 of them passed in the long run (`make stress`).
+(Before the depth plane used unsnapped vertices it was 1e-8: a clipped vertex, snapped on its
+own, tilted one surface's plane by up to its slope times 1/512 px.)
 """
 
 

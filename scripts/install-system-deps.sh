@@ -2,6 +2,8 @@
 # The Debian packages zraster builds with (clang for the fuzzer); installs only those missing.
 set -euo pipefail
 packages=(g++ make cmake libglm-dev python3 python3-venv clang libclang-rt-14-dev)
+# `install-system-deps.sh speed`: also Mesa's EGL and llvmpipe, the speed benchmark's baseline.
+[ "${1:-}" = speed ] && packages+=(libegl1 libegl-mesa0 libgl1-mesa-dri)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -169,28 +169,34 @@ def test_random_meshes_are_watertight(seed, tilt, spin, samples, size):
         assert r.stats.samples_shaded == 40 * 30 * samples
 
 
+# The depth precision docs/accuracy.md documents: surfaces 1e-11 of their distance apart.
+DEPTH_PRECISION = 1e-11
+
+
 @stress
-@given(st.permutations(range(5)), st.floats(1e-2, 10), st.integers(1, 7), st.floats(0.05, 0.95),
-       st.sampled_from(["perspective", "orthographic"]), st.sampled_from(["plane", "incremental"]))
-def test_separated_surfaces_win_by_depth_in_any_draw_order(order, near, decades, where, projection, depth):
-    # Five screen-filling parallel quads, relative separation 1e-9 of their distance:
-    # the nearest shows everywhere, whatever the order they are drawn in.
+@given(st.permutations(range(5)), st.floats(1e-2, 10), st.integers(1, 7), st.floats(0.001, 0.95),
+       st.floats(0, 75), st.sampled_from(["perspective", "orthographic"]), st.sampled_from(["plane", "incremental"]))
+def test_separated_surfaces_win_by_depth_in_any_draw_order(order, near, decades, where, tilt, projection, depth):
+    # Five parallel screen-filling quads, tilted alike, each DEPTH_PRECISION of the distance
+    # behind the next: the nearest shows everywhere, whatever the order they are drawn in.
     far = near * 10.0 ** decades
     d0 = near + where * (far - near)
-    gap = 1e-9 * d0
     colors = [[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [0, 1, 1]]
     quads = []
     for k in order:
-        d = d0 + (k - 2) * gap
-        assume(near < d < far)
+        d = d0 * (1 + k * DEPTH_PRECISION)
+        assume(d * 1.5 < far)
         h = 10 * d + 2  # beyond the view in both projections
-        quads.append({"mesh": {"positions": [[-h, -h, -d], [h, -h, -d], [h, h, -d], [-h, h, -d]],
-                               "triangles": [[0, 1, 2], [0, 2, 3]]}, "material": emissive(colors[k])})
+        quads.append({"mesh": {"positions": [[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]],
+                               "triangles": [[0, 1, 2], [0, 2, 3]]},
+                      "transform": {"rotate_deg": [tilt, 0, 0], "translate": [0, 0, -d]},
+                      "material": emissive(colors[k])})
     doc = {"width": 16, "height": 12, "ambient": 1,
            "camera": {"projection": projection, "eye": [0, 0, 0], "target": [0, 0, -1], "near": near, "far": far},
            "objects": quads, "render": {"depth": depth}}
     image = zraster.render(doc)
-    assert (image == np.array(colors[0]) * 255).all()
+    shown = image.any(axis=-1)
+    assert (image[shown] == np.array(colors[0]) * 255).all()
 
 
 @stress

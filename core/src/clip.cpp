@@ -124,6 +124,7 @@ bool project_vertex(const Frame &f, Vertex &v) {
                       std::isfinite(v.inv_w) && v.inv_w > 0;
     v.X = v.representable ? std::llround(x) : 0;
     v.Y = v.representable ? std::llround(y) : 0;
+    v.x = x / kSubpixel, v.y = y / kSubpixel;
     return v.representable;
 }
 

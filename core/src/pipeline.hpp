@@ -74,7 +74,8 @@ struct Vertex {
     uint8_t code = 0;            // outcode of clip
     bool projected = false;
     bool representable = false;  // finite and within the fixed-point range once projected
-    int64_t X = 0, Y = 0;  // window position in 1/kSubpixel px
+    int64_t X = 0, Y = 0;  // window position in 1/kSubpixel px, snapped: coverage
+    double x = 0, y = 0;   // the same, unsnapped, in px: the depth plane
     double inv_w = 1;      // 1/w, perspective-correct weights
     double depth = 0;      // screen-linear depth, 0 at the far plane, larger = nearer
 };
@@ -88,6 +89,9 @@ struct Triangle {
     // samples the bounding box covers (k: columns, r: rows; empty when k0 > k1).
     int64_t area = 0;
     int32_t k0 = 0, k1 = -1, r0 = 0, r1 = -1;
+    // The depth plane through the unsnapped vertices, q = q0 + dq_dx (x - x0) + dq_dy (y - y0)
+    // in px: snapping moves coverage by 1/512 px at most, but never the depth of a surface.
+    double x0 = 0, y0 = 0, q0 = 0, dq_dx = 0, dq_dy = 0;
 };
 
 // Counts what the lighting did, per band or for the serial stages.

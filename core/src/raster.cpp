@@ -4,6 +4,7 @@
 #include "pipeline.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
 
 namespace zr {
@@ -34,6 +35,21 @@ Edge make_edge(const Vertex &a, const Vertex &b, int64_t step, int64_t offset) {
 }
 
 // Rows [r_lo, r_hi] of triangle t into the band's buffers (band-relative rows).
+// The plane A x + B y + C q + D = 0 through the three unsnapped vertices, as q(x, y).
+void depth_plane(Triangle &tri, const Vertex &a, const Vertex &b, const Vertex &c) {
+    double ux = b.x - a.x, uy = b.y - a.y, vx = c.x - a.x, vy = c.y - a.y;
+    double uq = b.depth - a.depth, vq = c.depth - a.depth;
+    double C = ux * vy - uy * vx;
+    tri.x0 = a.x, tri.y0 = a.y, tri.q0 = a.depth;
+    if (C != 0 && std::isfinite(C)) {
+        tri.dq_dx = (uq * vy - uy * vq) / C;  // -A/C
+        tri.dq_dy = (ux * vq - uq * vx) / C;  // -B/C
+    } else {  // unsnapped it is a line: one depth for the few samples snapping gave it
+        tri.q0 = (a.depth + b.depth + c.depth) / 3;
+        tri.dq_dx = tri.dq_dy = 0;
+    }
+}
+
 void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi) {
     const Triangle &tri = f.triangles[t];
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
@@ -43,11 +59,11 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
     // Edge i is opposite vertex i, so E_i / area is vertex i's barycentric weight.
     const Edge e[3] = {make_edge(*v[1], *v[2], step, offset), make_edge(*v[2], *v[0], step, offset),
                        make_edge(*v[0], *v[1], step, offset)};
-    const double inv_area = 1.0 / double(tri.area);
-    const double q[3] = {v[0]->depth, v[1]->depth, v[2]->depth};
-    // The depth plane A x + B y + C q + D = 0 per sample step: -A/C and -B/C.
-    const double dq_dx = (q[0] * e[0].step_x + q[1] * e[1].step_x + q[2] * e[2].step_x) * inv_area;
-    const double dq_dy = (q[0] * e[0].step_y + q[1] * e[1].step_y + q[2] * e[2].step_y) * inv_area;
+    // The depth plane per sample step: -A/C and -B/C, and its value at a sample.
+    const double pitch = 1.0 / f.n, dq_dx = tri.dq_dx * pitch, dq_dy = tri.dq_dy * pitch;
+    auto plane = [&](int64_t k, int64_t r) {
+        return tri.q0 + tri.dq_dx * ((double(k) + 0.5) * pitch - tri.x0) + tri.dq_dy * ((double(r) + 0.5) * pitch - tri.y0);
+    };
     const bool incremental = f.scene.depth_mode == ZR_DEPTH_INCREMENTAL;
     const bool keep_depth = !b.depth.empty();
 
@@ -63,14 +79,13 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
         for (int64_t k = k0; k <= k1; ++k) {
             if (((E[0] + e[0].bias) | (E[1] + e[1].bias) | (E[2] + e[2].bias)) >= 0) {
                 if (!incremental) {
-                    depth = (double(E[0]) * q[0] + double(E[1]) * q[1] + double(E[2]) * q[2]) * inv_area;
+                    depth = plane(k, r);
                 } else if (in_span) {
                     depth += dq_dx;  // z' = z - A/C, as dq_dx = -A/C
                 } else {
                     // First sample of the span: down the edge, z' = z - (A dx + B dy)/C.
                     depth = have_start ? start_q + dq_dx * double(k - start_k) + dq_dy * double(r - start_r)
-                                       : (double(E[0]) * q[0] + double(E[1]) * q[1] +
-                                          double(E[2]) * q[2]) * inv_area;
+                                       : plane(k, r);
                     have_start = true;
                     start_k = k, start_r = r, start_q = depth;
                 }
@@ -123,6 +138,7 @@ void setup_triangles(Frame &f) {
             if (k0 > k1 || r0 > r1) continue;
             tri.area = area;
             tri.k0 = int32_t(k0), tri.k1 = int32_t(k1), tri.r0 = int32_t(r0), tri.r1 = int32_t(r1);
+            depth_plane(tri, *v[0], *v[1], *v[2]);
         }
     });
     // ... then into the bands' lists, in scene order.

@@ -49,8 +49,9 @@ fuzz: deps
 	rm -rf build/fuzz-corpus build/fuzz-artifacts && mkdir -p build/fuzz-artifacts
 	cp -r core/fuzz/corpus build/fuzz-corpus
 	build/fuzz/core/zraster_fuzz -max_total_time=$(FUZZ_SECONDS) -timeout=10 -rss_limit_mb=2048 \
-		-print_final_stats=1 -artifact_prefix=build/fuzz-artifacts/ build/fuzz-corpus \
-	  || { echo "fuzz: a crash is in build/fuzz-artifacts/: copy it into core/fuzz/crashes/ and fix it"; exit 1; }
+		-print_final_stats=1 -artifact_prefix=build/fuzz-artifacts/ build/fuzz-corpus > build/fuzz.log 2>&1 \
+	  && tail -n 12 build/fuzz.log \
+	  || { tail -n 60 build/fuzz.log; echo "fuzz: a crash is in build/fuzz-artifacts/: copy it into core/fuzz/crashes/ and fix it"; exit 1; }
 fuzz-slice: fuzz
 
 # The long stress run: thousands of random cases per property.

@@ -209,9 +209,13 @@ def _cold(code: str, path: str) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def _jsonable(doc: dict) -> dict:
+def _jsonable(doc: dict, binary: bool = False) -> dict:
+    """numpy arrays as JSON lists, or as the scene format's base64 binary arrays."""
     def conv(x):
         if isinstance(x, np.ndarray):
+            if binary:
+                import base64
+                return {"dtype": x.dtype.name, "shape": list(x.shape), "base64": base64.b64encode(x.tobytes()).decode()}
             return x.tolist()
         if isinstance(x, dict):
             return {k: conv(v) for k, v in x.items()}
@@ -243,10 +247,12 @@ def measure(quick: bool, reps: int) -> dict:
     import httpx
     results = {"scenes": [], "scaling": [], "end_to_end": []}
     proc, url = _serve()
+    client = httpx.Client(timeout=120)  # one kept-alive connection, as a real client would use
     try:
-        for name, doc in scenes(quick).items():
-            doc = _jsonable(doc)
+        for name, original in scenes(quick).items():
+            doc = _jsonable(original)
             body = json.dumps(doc).encode()
+            binary_body = json.dumps(_jsonable(original, binary=True)).encode()
             t = time.perf_counter(); json.loads(body); parse = time.perf_counter() - t
             scene = zraster.load(doc)
             gl = Llvmpipe(doc)
@@ -262,8 +268,11 @@ def measure(quick: bool, reps: int) -> dict:
                 json.dump(doc, f)
             cold_z = statistics.median(_cold(COLD_ZRASTER, f.name) for _ in range(3))
             cold_g = statistics.median(_cold(COLD_LLVMPIPE, f.name) for _ in range(3))
-            e2e = _median(lambda: httpx.post(url + "/render", content=body,
-                                             headers={"content-type": "application/json"}, timeout=120), max(3, reps // 2))
+            def post(data):
+                return _median(lambda: client.post(url + "/render", content=data,
+                                                   headers={"content-type": "application/json"}), max(3, reps // 2))
+            e2e = post(body)
+            e2e_binary = post(binary_body) if binary_body != body else None
             os.unlink(f.name)
             one = _median(lambda: zraster.render(scene, threads=1), max(3, reps // 2))
             two = _median(lambda: zraster.render(scene, threads=2), max(3, reps // 2))
@@ -272,9 +281,11 @@ def measure(quick: bool, reps: int) -> dict:
                                       "cold_zraster": cold_z, "cold_llvmpipe": cold_g, "json_load": parse,
                                       "mean_abs_difference": agree})
             results["scaling"].append({"scene": name, "one": one, "two": two})
-            results["end_to_end"].append({"scene": name, "post_render": e2e, "core": z})
+            results["end_to_end"].append({"scene": name, "post_render": e2e, "post_render_binary": e2e_binary, "core": z,
+                                          "json_bytes": len(body), "binary_bytes": len(binary_body)})
             del gl
     finally:
+        client.close()
         proc.terminate()
         proc.wait(10)
     def floor():  # write an RGBA8 and a float depth 1080p buffer once
@@ -314,9 +325,14 @@ def report(r: dict) -> str:
                      f"{s['cold_zraster'] / s['cold_llvmpipe']:.2f} | {s['json_load'] * 1e3:.0f} | {s['mean_abs_difference']:.4f} |")
     lines += ["", "| scene | 1 thread ms | 2 threads ms | speed-up |", "| --- | ---: | ---: | ---: |"]
     lines += [f"| {s['scene']} | {s['one'] * 1e3:.1f} | {s['two'] * 1e3:.1f} | {s['one'] / s['two']:.2f} |" for s in r["scaling"]]
-    lines += ["", "| scene | POST /render (JSON in, PNG out) ms | core frame ms | ratio |", "| --- | ---: | ---: | ---: |"]
-    lines += [f"| {s['scene']} | {s['post_render'] * 1e3:.0f} | {s['core'] * 1e3:.1f} | {s['post_render'] / s['core']:.1f} |"
-              for s in r["end_to_end"]]
+    lines += ["", "| scene | body | POST /render (JSON in, PNG out) ms | core frame ms | ratio |",
+              "| --- | --- | ---: | ---: | ---: |"]
+    for s in r["end_to_end"]:
+        lines.append(f"| {s['scene']} | JSON lists, {s['json_bytes'] / 1e6:.1f} MB | {s['post_render'] * 1e3:.0f} | "
+                     f"{s['core'] * 1e3:.1f} | {s['post_render'] / s['core']:.1f} |")
+        if s["post_render_binary"] is not None:
+            lines.append(f"| {s['scene']} | base64 arrays, {s['binary_bytes'] / 1e6:.1f} MB | {s['post_render_binary'] * 1e3:.0f} | "
+                         f"{s['core'] * 1e3:.1f} | {s['post_render_binary'] / s['core']:.1f} |")
     lines += ["", f"Empty 1920x1080 scene: {r['empty_1080p'] * 1e3:.2f} ms; allocating and zeroing an RGBA8 + float "
                   f"depth 1080p buffer (numpy): {r['memset_1080p'] * 1e3:.2f} ms; ratio {r['empty_1080p'] / r['memset_1080p']:.1f}."]
     return "\n".join(lines)

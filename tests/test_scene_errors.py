@@ -151,3 +151,48 @@ def test_validation_survives_python_optimize_mode(tmp_path):
             "try:\n    zraster.load({'width': 0})\nexcept zraster.SceneError as e:\n    print('ok', e)\n")
     out = subprocess.run([sys.executable, "-O", "-c", code], capture_output=True, text=True, cwd=tmp_path)
     assert out.stdout.startswith("ok width:"), out.stderr
+
+
+# ---- binary arrays ----------------------------------------------------------------
+
+def _b64(arr) -> dict:
+    import base64
+    a = np.ascontiguousarray(arr)
+    return {"dtype": a.dtype.name, "shape": list(a.shape), "base64": base64.b64encode(a.astype(a.dtype.newbyteorder("<")).tobytes()).decode()}
+
+
+def test_binary_arrays_render_like_their_json_twins():
+    from scenes import lit_spheres
+    p, t, n = zraster.scene.primitive_mesh(1, [1, 20, 10])
+    n32 = n.astype(np.float32)
+    twin = dict(lit_spheres(48, 36), objects=[{"mesh": {"positions": p.tolist(), "triangles": t.tolist(),
+                                                        "normals": n32.astype(np.float64).tolist()}}])
+    binary = dict(lit_spheres(48, 36), objects=[{"mesh": {"positions": _b64(p), "triangles": _b64(t),
+                                                          "normals": _b64(n32)}}])
+    np.testing.assert_array_equal(zraster.render(json.dumps(binary)), zraster.render(twin))
+    loaded = zraster.load(json.dumps(binary)).objects[0]
+    np.testing.assert_array_equal(loaded.positions, p)
+    np.testing.assert_array_equal(loaded.triangles, t)
+
+
+@pytest.mark.parametrize("array,message", [
+    ({"dtype": "float16", "shape": [1, 3], "base64": ""}, "positions.dtype: expected one of float32, float64, got 'float16'"),
+    ({"dtype": "float64", "shape": [1, 4], "base64": ""}, "positions.shape: expected [N, 3]"),
+    ({"dtype": "float64", "shape": [1, 3], "base64": "!!"}, "positions.base64: not valid base64"),
+    ({"dtype": "float64", "shape": [2, 3], "base64": "AAAA"}, "positions.base64: 3 bytes, but 2 x 3 float64 need 48"),
+    ({"dtype": "float64", "shape": [1, 3]}, "positions.base64: required in a binary array"),
+    ({"dtype": "float64", "shape": [1, 3], "base64": "", "order": "C"}, "positions.order: unknown field"),
+])
+def test_bad_binary_arrays_name_the_field(array, message):
+    with pytest.raises(zraster.SceneError) as e:
+        zraster.load({"objects": [{"mesh": {"positions": array, "triangles": []}}]})
+    assert f"objects[0].mesh.{message}" in str(e.value)
+
+
+def test_binary_arrays_are_checked_like_lists():
+    bad = _b64(np.array([[0, 0, 0], [np.nan, 0, 0], [0, 1, 0]]))
+    with pytest.raises(zraster.SceneError, match=r"positions\[1\]: NaN or infinity"):
+        zraster.load({"objects": [{"mesh": {"positions": bad, "triangles": [[0, 1, 2]]}}]})
+    out_of_range = _b64(np.array([[0, 1, 7]], dtype=np.uint32))
+    with pytest.raises(zraster.SceneError, match=r"triangles\[0\]: index 7 out of range \(3 positions\)"):
+        zraster.load({"objects": [{"mesh": {"positions": [[0, 0, 0]] * 3, "triangles": out_of_range}}]})

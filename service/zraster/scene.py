@@ -9,6 +9,8 @@ times is parsed once. Anything that breaks the scene format raises ``SceneError`
 
 from __future__ import annotations
 
+import base64
+import binascii
 import json
 import math
 import os
@@ -262,8 +264,35 @@ class _Reader:
                         return f"[{i}][{j}]"
         return None
 
+    BINARY_DTYPES = {False: ("float32", "float64"), True: ("uint32",)}
+
+    def binary(self, value: Mapping, path: str, *, indices: bool) -> np.ndarray:
+        """{"dtype", "shape": [N, 3], "base64"}: little-endian bytes, no JSON number parsing."""
+        d = self.fields(value, path, ("dtype", "shape", "base64"))
+        for key in ("dtype", "shape", "base64"):
+            if key not in d:
+                raise SceneError(f"{path}.{key}: required in a binary array")
+        dtype = self.choice(d["dtype"], f"{path}.dtype", self.BINARY_DTYPES[indices])
+        shape = d["shape"]
+        if (not isinstance(shape, (list, tuple)) or len(shape) != 2 or shape[1] != 3
+                or isinstance(shape[0], bool) or not isinstance(shape[0], int) or shape[0] < 0):
+            raise SceneError(f"{path}.shape: expected [N, 3] with N >= 0, got {shape!r}")
+        if not isinstance(d["base64"], str):
+            raise SceneError(f"{path}.base64: expected a string, got {_kind(d['base64'])}")
+        try:
+            raw = base64.b64decode(d["base64"], validate=True)
+        except (binascii.Error, ValueError):
+            raise SceneError(f"{path}.base64: not valid base64") from None
+        item = np.dtype(dtype).newbyteorder("<")
+        if len(raw) != shape[0] * 3 * item.itemsize:
+            raise SceneError(f"{path}.base64: {len(raw)} bytes, but {shape[0]} x 3 {dtype} need "
+                             f"{shape[0] * 3 * item.itemsize}")
+        return np.frombuffer(raw, dtype=item).reshape(shape[0], 3)
+
     def array(self, value: Any, path: str, *, indices: bool) -> np.ndarray:
-        if isinstance(value, np.ndarray):
+        if isinstance(value, Mapping):
+            arr = self.binary(value, path, indices=indices)
+        elif isinstance(value, np.ndarray):
             arr = value
         elif isinstance(value, (list, tuple)):
             if self.may_hold_booleans:
@@ -275,7 +304,7 @@ class _Reader:
             except (ValueError, TypeError):
                 raise SceneError(f"{path}: every row must be 3 numbers") from None
         else:
-            raise SceneError(f"{path}: expected a list of [x, y, z] rows, got {_kind(value)}")
+            raise SceneError(f"{path}: expected a list of [x, y, z] rows or a binary array, got {_kind(value)}")
         if arr.size == 0:
             arr = arr.reshape(0, 3)
         if arr.ndim != 2 or arr.shape[1] != 3:
@@ -307,7 +336,7 @@ class _Reader:
             if high >= n_positions:
                 row = int(np.argwhere(arr >= n_positions)[0][0])
                 raise SceneError(f"{path}[{row}]: index {int(arr[row].max())} out of range ({n_positions} positions)")
-        return np.ascontiguousarray(arr, dtype=np.uint32)
+        return np.ascontiguousarray(arr, dtype=np.uint32)  # native order: no copy for little-endian uint32
 
     # -- the document
     def scene(self, doc: Any) -> Scene:

@@ -40,6 +40,18 @@ def _primitive(kind: str, **fields) -> dict:
 
 POSITIVE = {"type": "number", "exclusiveMinimum": 0}
 
+
+def _binary(dtypes: list[str]) -> dict:
+    return _closed({"dtype": {"enum": dtypes},
+                    "shape": {"type": "array", "items": {"type": "integer", "minimum": 0}, "minItems": 2, "maxItems": 2},
+                    "base64": {"type": "string", "contentEncoding": "base64"}},
+                   required=("dtype", "shape", "base64"),
+                   description="N x 3 little-endian array as base64: no JSON number parsing for big meshes")
+
+
+ROWS = {"oneOf": [{"type": "array", "items": VEC3}, _binary(["float32", "float64"])]}
+INDEX_ROWS = {"oneOf": [{"type": "array", "items": _triple({"type": "integer", "minimum": 0})}, _binary(["uint32"])]}
+
 SCENE_EXAMPLE = {
     "width": 640, "height": 480,
     "background": [0.05, 0.05, 0.08],
@@ -85,9 +97,9 @@ SCENE = _closed({
     ]}},
     "objects": {"type": "array", "items": _closed({
         "mesh": _closed({
-            "positions": {"type": "array", "items": VEC3},
-            "triangles": {"type": "array", "items": _triple({"type": "integer", "minimum": 0})},
-            "normals": {"type": "array", "items": VEC3},
+            "positions": ROWS,
+            "triangles": INDEX_ROWS,
+            "normals": ROWS,
         }, required=("positions", "triangles")),
         "primitive": {"oneOf": [
             _primitive("cube", size=POSITIVE),

@@ -1,11 +1,13 @@
 // Color stage: the lecture's color models (XYZ, RGB, YIQ, CMY) and their
 // neighbours, converted in double precision through linear RGB or CIE XYZ.
+#include "parallel.hpp"
 #include "pipeline.hpp"
 #include "status.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <string>
+#include <thread>
 
 namespace zr {
 
@@ -301,18 +303,23 @@ extern "C" int32_t zr_convert(int32_t src, int32_t dst, const double *in, uint64
             throw Invalid("in and out may be the same buffer only for 3-component spaces");
         const Models m = make_models();
         const bool from_xyz = in_xyz_family(src), to_xyz = in_xyz_family(dst);
-        double row_out[4];
-        for (uint64_t i = 0; i < n; ++i) {
-            const double *v = in + i * ns;
-            for (int c = 0; c < ns; ++c)
-                if (!std::isfinite(v[c])) fail_row(i, "NaN or infinity");
-            dvec3 hub = to_hub(src, v, m, i);
-            if (from_xyz && !to_xyz) hub = m.xyz_to_rgb * hub;
-            if (!from_xyz && to_xyz) hub = m.rgb_to_xyz * hub;
-            from_hub(dst, hub, m, row_out);
-            for (int c = 0; c < nd; ++c)
-                if (!std::isfinite(row_out[c])) fail_row(i, "this color has no finite value in the target space");
-            std::copy(row_out, row_out + nd, out + i * nd);
-        }
+        // Rows are independent: large batches are shared out among the cores, and the
+        // first failing chunk's first bad row is the one reported.
+        const int threads = int(std::max(1u, std::min(64u, std::thread::hardware_concurrency())));
+        parallel_for(threads, size_t(n), 65536, [&](size_t begin, size_t end) {
+            double row_out[4];
+            for (size_t i = begin; i < end; ++i) {
+                const double *v = in + i * ns;
+                for (int c = 0; c < ns; ++c)
+                    if (!std::isfinite(v[c])) fail_row(i, "NaN or infinity");
+                dvec3 hub = to_hub(src, v, m, i);
+                if (from_xyz && !to_xyz) hub = m.xyz_to_rgb * hub;
+                if (!from_xyz && to_xyz) hub = m.rgb_to_xyz * hub;
+                from_hub(dst, hub, m, row_out);
+                for (int c = 0; c < nd; ++c)
+                    if (!std::isfinite(row_out[c])) fail_row(i, "this color has no finite value in the target space");
+                std::copy(row_out, row_out + nd, out + i * nd);
+            }
+        });
     });
 }

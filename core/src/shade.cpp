@@ -35,6 +35,23 @@ std::vector<PointLight> expand_lights(const zr_light *lights, uint64_t n) {
     return out;
 }
 
+namespace {
+
+// x^ns for x in [0, 1], 0^0 = 1. Shininess is almost always a whole number: then
+// squaring costs a few multiplications where std::pow costs a quarter of a frame.
+double specular_power(double x, double ns) {
+    if (!(x > 0)) return ns == 0 ? 1.0 : 0.0;
+    if (ns <= 4096 && ns == std::floor(ns)) {
+        double r = 1, b = x;
+        for (unsigned e = unsigned(ns); e; e >>= 1, b *= b)
+            if (e & 1) r *= b;
+        return r;
+    }
+    return std::pow(x, ns);
+}
+
+}  // namespace
+
 dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 P, dvec3 N, LightingCount &count) {
     count.evaluations++;
     const dvec3 C(m.color[0], m.color[1], m.color[2]);
@@ -53,10 +70,10 @@ dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 P, dvec3 N, Lightin
         double s;
         if (blinn) {
             dvec3 H = safe_normalize(L + V);  // the halfway vector
-            s = std::pow(std::max(0.0, glm::dot(N, H)), m.ns);
+            s = specular_power(glm::dot(N, H), m.ns);
         } else {
             dvec3 R = 2 * n_dot_l * N - L;  // the mirror direction
-            s = std::pow(std::max(0.0, glm::dot(R, V)), m.ns);
+            s = specular_power(glm::dot(R, V), m.ns);
         }
         I += light.intensity * (m.kd * C * n_dot_l + m.ks * s);
     }

@@ -231,3 +231,31 @@ def test_two_concurrent_renders_use_both_cores(server):
     print(f"\none render {single:.3f} s, two at once {pair:.3f} s: {pair / single:.2f}x (2.0 would be serial)")
     if (os.cpu_count() or 1) >= 2:
         assert pair < 1.8 * single
+
+
+def test_sigterm_lets_the_request_in_flight_finish_then_exits(tmp_path):
+    import signal
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "zraster", "serve", "--port", str(port), "--log-level", "warning"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        for _ in range(300):
+            try:
+                if httpx.get(url + "/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                time.sleep(0.1)
+        doc = dict(lit_spheres(1024, 768), render={"samples": 16})
+        with ThreadPoolExecutor(1) as pool:
+            pending = pool.submit(httpx.post, url + "/render", json=doc, timeout=60)
+            time.sleep(0.3)  # the render is under way
+            proc.send_signal(signal.SIGTERM)
+            r = pending.result()
+        assert r.status_code == 200 and zraster.decode(r.content).shape == (768, 1024, 3)
+        assert proc.wait(timeout=30) in (0, -signal.SIGTERM)  # uvicorn re-raises the signal once drained
+        with pytest.raises(httpx.ConnectError):
+            httpx.get(url + "/healthz", timeout=2)
+    finally:
+        if proc.poll() is None:
+            proc.kill()

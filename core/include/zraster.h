@@ -57,7 +57,8 @@ typedef enum zr_status {
     ZR_OK = 0,
     ZR_INVALID = 1,   /* an argument breaks the documented rules */
     ZR_NO_MEMORY = 2, /* an allocation failed; nothing was written */
-    ZR_INTERNAL = 3   /* a bug in the core; the message says where */
+    ZR_INTERNAL = 3,  /* a bug in the core; the message says where */
+    ZR_CANCELLED = 4  /* zr_scene.cancel was set: the render stopped, its memory is freed */
 } zr_status;
 
 typedef struct zr_error {
@@ -129,6 +130,8 @@ typedef struct zr_scene {
     int32_t encoding;   /* zr_encoding */
     int32_t depth_mode; /* zr_depth_mode */
     int32_t threads;    /* workers: 0 = one per core; the image is the same for any count */
+    const volatile int32_t *cancel; /* or NULL: set *cancel nonzero, from any thread, to stop
+                                       the render between objects, bands or triangle batches */
 } zr_scene;
 
 /* What one render did: counts per pipeline stage and seconds per stage. */

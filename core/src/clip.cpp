@@ -133,6 +133,7 @@ void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first,
     const zr_object &o = f.scene.objects[object];
     const int cull = f.scene.cull;
     for (uint64_t t = 0; t < o.n_triangles; ++t) {
+        if (t % 65536 == 65535) check_cancel(f.scene);
         const uint32_t *tri = o.triangles + 3 * t;
         uint32_t idx[3] = {first + tri[0], first + tri[1], first + tri[2]};
         const dvec4 &a = f.vertices[idx[0]].clip, &b = f.vertices[idx[1]].clip,

@@ -23,6 +23,16 @@ struct Invalid : std::runtime_error {
     using std::runtime_error::runtime_error;
 };
 
+// Thrown where a render notices zr_scene.cancel; zr_render returns ZR_CANCELLED.
+struct Cancelled : std::runtime_error {
+    Cancelled() : std::runtime_error("cancelled") {}
+};
+
+// The caller may set *cancel from another thread: read it atomically.
+inline void check_cancel(const zr_scene &s) {
+    if (s.cancel && __atomic_load_n(s.cancel, __ATOMIC_RELAXED)) throw Cancelled();
+}
+
 // Sub-pixel precision of window coordinates: 8 bits, as D3D's 16.8 fixed point.
 constexpr int kSubpixelBits = 8;
 constexpr int64_t kSubpixel = int64_t(1) << kSubpixelBits;

@@ -159,7 +159,10 @@ void raster_band(const Frame &f, Band &b, bool keep_depth) {
     else b.depth.clear();
     b.owner.assign(samples, kNoTriangle);
     const int64_t first = int64_t(b.row0) * f.n, last = int64_t(b.row0 + b.rows) * f.n - 1;
-    for (uint32_t t : f.bins[size_t(b.row0 / f.band_rows)]) {
+    const std::vector<uint32_t> &bin = f.bins[size_t(b.row0 / f.band_rows)];
+    for (size_t i = 0; i < bin.size(); ++i) {
+        if (i % 4096 == 4095) check_cancel(f.scene);
+        const uint32_t t = bin[i];
         const Triangle &tri = f.triangles[t];
         raster_rows(f, b, t, std::max<int64_t>(tri.r0, first), std::min<int64_t>(tri.r1, last));
     }

@@ -101,6 +101,7 @@ void run_bands(Frame &f, const zr_target &target) {
         Band &b = band[size_t(w)];
         try {
             for (int i = next++; i < bands; i = next++) {
+                check_cancel(f.scene);
                 b.row0 = i * f.band_rows;
                 b.rows = std::min(f.band_rows, f.height - b.row0);
                 Clock::time_point t0 = Clock::now();
@@ -211,6 +212,7 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.triangles.reserve(triangles);
         double setup = 0, cull = 0;
         for (uint64_t i = 0; i < scene->n_objects; ++i) {
+            zr::check_cancel(*scene);
             const zr_object &o = scene->objects[i];
             f.stats.triangles_in += o.n_triangles;
             uint32_t first = uint32_t(f.vertices.size());

@@ -25,6 +25,8 @@ int32_t guarded(zr_error *err, Body &&body) {
         return report(err, ZR_OK, "");
     } catch (const Invalid &e) {
         return report(err, ZR_INVALID, e.what());
+    } catch (const Cancelled &) {
+        return report(err, ZR_CANCELLED, "render cancelled");
     } catch (const std::bad_alloc &) {
         return report(err, ZR_NO_MEMORY, "out of memory");
     } catch (const std::length_error &) {

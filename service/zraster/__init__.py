@@ -10,11 +10,11 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version as _version
 
-from ._core import CORE_VERSION, CoreError
+from ._core import CORE_VERSION, CoreError, RenderCancelled
 from .color import SPACES, convert
 from . import image
 from .image import decode, encode
-from .render import RenderResult, Stats, render, render_result
+from .render import Cancel, RenderResult, Stats, render, render_result
 from .scene import Limits, Scene, SceneError, SceneTooLarge, load
 
 try:
@@ -28,6 +28,6 @@ def render_png(scene, *, compression: int = image.PNG_COMPRESSION, threads: int 
     return encode(render(scene, threads=threads), "png", compression=compression)
 
 
-__all__ = ["CORE_VERSION", "CoreError", "Limits", "RenderResult", "SPACES", "Scene", "SceneError",
+__all__ = ["CORE_VERSION", "Cancel", "CoreError", "Limits", "RenderCancelled", "RenderResult", "SPACES", "Scene", "SceneError",
            "SceneTooLarge", "Stats",
            "convert", "decode", "encode", "load", "render", "render_png", "render_result"]

@@ -54,6 +54,10 @@ class CoreError(RuntimeError):
     """The core reported a failure that the Python layer did not foresee."""
 
 
+class RenderCancelled(RuntimeError):
+    """A render stopped because its Cancel was set."""
+
+
 def check(status: int, err) -> None:
     """Turn a zr_status and its per-call message into the matching exception."""
     if status == lib.ZR_OK:
@@ -63,4 +67,6 @@ def check(status: int, err) -> None:
         raise ValueError(message)
     if status == lib.ZR_NO_MEMORY:
         raise MemoryError(message)
+    if status == lib.ZR_CANCELLED:
+        raise RenderCancelled(message)
     raise CoreError(message)

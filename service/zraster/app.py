@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import threading
 import time
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, fields
@@ -25,7 +26,8 @@ from . import __version__, schema
 from ._core import CORE_VERSION
 from .color import convert
 from .image import FORMATS, PNG_COMPRESSION, encode
-from .render import render_result
+from ._core import RenderCancelled
+from .render import Cancel, render_result
 from .scene import Limits, SceneError, SceneTooLarge, load, parse_json
 
 
@@ -38,6 +40,9 @@ class Settings:
     max_samples: int = 4096 * 4096  # width * height * render.samples
     max_triangles: int = 4_000_000
     render_threads: int = 0  # the core's workers per render; 0 = one per core
+    render_timeout_ms: int = 60_000  # a render running longer is cancelled in the core: 504
+    max_concurrent_renders: int = max(1, os.cpu_count() or 1)  # each uses every core already
+    queue_wait_ms: int = 10_000  # how long a request waits for a render slot before a 503
 
     @classmethod
     def from_env(cls, env=os.environ) -> "Settings":
@@ -50,8 +55,9 @@ class Settings:
                 values[f.name] = int(raw)
             except ValueError:
                 raise ValueError(f"ZRASTER_{f.name.upper()}: expected an integer, got {raw!r}") from None
-            if values[f.name] < (0 if f.name == "render_threads" else 1):
-                raise ValueError(f"ZRASTER_{f.name.upper()}: must be >= {0 if f.name == 'render_threads' else 1}, got {raw}")
+            lowest = 0 if f.name in ("render_threads", "queue_wait_ms") else 1
+            if values[f.name] < lowest:
+                raise ValueError(f"ZRASTER_{f.name.upper()}: must be >= {lowest}, got {raw}")
         return cls(**values)
 
     def limits(self) -> Limits:
@@ -59,16 +65,18 @@ class Settings:
 
 
 class ApiError(Exception):
-    def __init__(self, status: int, error: str, message: str, field: str | None = None):
+    def __init__(self, status: int, error: str, message: str, field: str | None = None,
+                 headers: dict | None = None):
         super().__init__(message)
-        self.status, self.error, self.message, self.field = status, error, message, field
+        self.status, self.error, self.message, self.field, self.headers = status, error, message, field, headers
 
 
-def _error(status: int, error: str, message: str, field: str | None = None) -> JSONResponse:
+def _error(status: int, error: str, message: str, field: str | None = None,
+           headers: dict | None = None) -> JSONResponse:
     body = {"error": error, "message": message}
     if field:
         body["field"] = field
-    return JSONResponse(body, status_code=status)
+    return JSONResponse(body, status_code=status, headers=headers)
 
 
 _PATH = re.compile(r"^([A-Za-z_][\w.\[\]]*): ")
@@ -123,6 +131,9 @@ ERRORS = {status: {"description": text, "content": {"application/json": {"schema
           for status, text in ((413, "The body or the scene exceeds a limit"),
                                (415, "The body is not JSON"),
                                (422, "The request breaks the format; field names the culprit"))}
+RENDER_ERRORS = {**ERRORS, **{status: {"description": text, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}
+                              for status, text in ((503, "Every render slot is busy: retry after Retry-After seconds"),
+                                                   (504, "The render exceeded the time budget and was stopped"))}}
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -139,10 +150,29 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                               "convert colors between models.")
     app.state.settings = settings
     app.openapi = lambda: _openapi(app)
+    # Bounds the renders in flight, so a burst of heavy scenes waits instead of
+    # exhausting memory; a request that cannot get a slot in time gets a 503.
+    slots = threading.BoundedSemaphore(settings.max_concurrent_renders)
+
+    def bounded_render(scene, **options):
+        if not slots.acquire(timeout=settings.queue_wait_ms / 1000):
+            raise ApiError(503, "busy", f"all {settings.max_concurrent_renders} render slots are busy; retry shortly",
+                           headers={"Retry-After": "1"})
+        cancel = Cancel()
+        timer = threading.Timer(settings.render_timeout_ms / 1000, cancel.set)
+        timer.start()
+        try:
+            return render_result(scene, cancel=cancel, threads=min(settings.render_threads, 256), **options)
+        except RenderCancelled:
+            raise ApiError(504, "render_timeout", f"the render took longer than the budget of "
+                                                  f"{settings.render_timeout_ms} ms and was stopped") from None
+        finally:
+            timer.cancel()
+            slots.release()
 
     @app.exception_handler(ApiError)
     async def api_error(request: Request, e: ApiError):
-        return _error(e.status, e.error, e.message, e.field)
+        return _error(e.status, e.error, e.message, e.field, e.headers)
 
     @app.exception_handler(SceneTooLarge)
     async def too_large(request: Request, e: SceneTooLarge):
@@ -164,7 +194,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.post("/render", response_class=Response, openapi_extra=_json_request("Scene"),
               responses={200: {"description": "The rendered image",
-                               "content": {media: {} for media in FORMATS.values()}}, **ERRORS},
+                               "content": {media: {} for media in FORMATS.values()}}, **RENDER_ERRORS},
               summary="Render a scene to PNG, EXR (linear float) or TIFF")
     def render_route(body: bytes = Depends(json_body),
                      format: Literal["png", "exr", "tiff"] = Query("png", description="png, exr or tiff"),
@@ -173,7 +203,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         start = time.perf_counter()
         scene = load(body, settings.limits())
         parsed = time.perf_counter()
-        result = render_result(scene, linear=format == "exr", threads=min(settings.render_threads, 256))
+        result = bounded_render(scene, linear=format == "exr")
         rendered = time.perf_counter()
         data = encode(result.linear if format == "exr" else result.image, format, compression=compression)
         encoded = time.perf_counter() - rendered

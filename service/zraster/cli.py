@@ -15,7 +15,8 @@ def _serve(args) -> int:
     import uvicorn
 
     # Workers are separate processes: the limits reach them through the environment.
-    for name in ("max_body_bytes", "max_side", "max_samples", "max_triangles", "render_threads"):
+    for name in ("max_body_bytes", "max_side", "max_samples", "max_triangles", "render_threads",
+                 "render_timeout_ms", "max_concurrent_renders", "queue_wait_ms"):
         value = getattr(args, name)
         if value is not None:
             os.environ[f"ZRASTER_{name.upper()}"] = str(value)
@@ -83,6 +84,9 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--max-triangles", type=int, help="most triangles in a scene (ZRASTER_MAX_TRIANGLES)")
     s.add_argument("--render-threads", type=int,
                    help="core workers per render, 0 = one per core (ZRASTER_RENDER_THREADS)")
+    s.add_argument("--render-timeout-ms", type=int, help="cancel renders running longer: 504 (ZRASTER_RENDER_TIMEOUT_MS)")
+    s.add_argument("--max-concurrent-renders", type=int, help="renders in flight at once (ZRASTER_MAX_CONCURRENT_RENDERS)")
+    s.add_argument("--queue-wait-ms", type=int, help="wait for a render slot before a 503 (ZRASTER_QUEUE_WAIT_MS)")
     s.set_defaults(run=_serve)
 
     r = sub.add_parser("render", help="render a scene file")

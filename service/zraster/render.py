@@ -47,6 +47,21 @@ class Stats:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+class Cancel:
+    """Set it from any thread to stop a render that was given it; the render raises
+    RenderCancelled within one band of rows or a few thousand triangles."""
+
+    def __init__(self):
+        self._flag = _core.ffi.new("int32_t *")
+
+    def set(self) -> None:
+        self._flag[0] = 1
+
+    @property
+    def is_set(self) -> bool:
+        return bool(self._flag[0])
+
+
 @dataclass(frozen=True, eq=False)
 class RenderResult:
     image: np.ndarray  # (H, W, 3) uint8, row 0 at the top
@@ -55,7 +70,7 @@ class RenderResult:
     stats: Stats
 
 
-def _pack(scene: Scene, keep: list, threads: int):
+def _pack(scene: Scene, keep: list, threads: int, cancel: Cancel | None):
     """The zr_scene for a Scene; keep holds every buffer the structs point into."""
     ffi = _core.ffi
     s = ffi.new("zr_scene *")
@@ -97,10 +112,12 @@ def _pack(scene: Scene, keep: list, threads: int):
     s.cull, s.shading, s.specular = _CULL[r.cull], _SHADING[r.shading], _SPECULAR[r.specular]
     s.samples, s.encoding, s.depth_mode = r.samples, _ENCODING[r.encoding], _DEPTH[r.depth]
     s.threads = threads
+    s.cancel = _core.ffi.NULL if cancel is None else cancel._flag
     return s
 
 
-def render_result(scene, *, linear: bool = False, depth: bool = False, threads: int = 0) -> RenderResult:
+def render_result(scene, *, linear: bool = False, depth: bool = False, threads: int = 0,
+                  cancel: Cancel | None = None) -> RenderResult:
     """Render and return the image, optionally the linear float image and the depth, and the stats.
 
     threads: the core's workers for this render, 0 for one per core; the image does not
@@ -112,7 +129,7 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
     scene = load(scene)
     ffi, lib = _core.ffi, _core.lib
     keep: list = []
-    packed = _pack(scene, keep, threads)
+    packed = _pack(scene, keep, threads, cancel)
     image = np.empty((scene.height, scene.width, 3), dtype=np.uint8)
     hdr = np.empty((scene.height, scene.width, 3), dtype=np.float32) if linear else None
     z = np.empty((scene.height, scene.width)) if depth else None
@@ -132,6 +149,6 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
     return RenderResult(image, hdr, z, Stats(**{f.name: getattr(stats, f.name) for f in fields(Stats)}))
 
 
-def render(scene, *, threads: int = 0) -> np.ndarray:
+def render(scene, *, threads: int = 0, cancel: Cancel | None = None) -> np.ndarray:
     """The scene as an (H, W, 3) uint8 RGB array, row 0 at the top."""
-    return render_result(scene, threads=threads).image
+    return render_result(scene, threads=threads, cancel=cancel).image

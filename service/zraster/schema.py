@@ -142,7 +142,7 @@ CONVERT_RESPONSE = _closed({"values": {"type": "array", "items": {"type": "array
                            required=("values",), title="ConvertResponse")
 
 ERROR = _closed({
-    "error": {"type": "string", "description": "invalid_scene, invalid_request, too_large, unsupported_media_type"},
+    "error": {"type": "string", "description": "invalid_scene, invalid_request, too_large, unsupported_media_type, busy, render_timeout, no_memory"},
     "field": {"type": "string", "description": "JSON path of the culprit, when there is one"},
     "message": {"type": "string"},
 }, required=("error", "message"), title="Error")

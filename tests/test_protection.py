@@ -1,0 +1,80 @@
+"""Renders can be stopped: a Cancel from any thread, the service's time budget, its render slots."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+import zraster
+from zraster.app import Settings, create_app
+
+HEAVY = {"width": 1024, "height": 768, "ambient": 0.2, "lights": [{"type": "point", "position": [2, 3, 4]}],
+         "objects": [{"primitive": {"type": "sphere", "segments": 64, "rings": 32}, "material": {"ks": 0.5}},
+                     {"primitive": {"type": "cube"}, "transform": {"translate": [0, 0, -1]}}],
+         "render": {"samples": 16}}
+
+
+def test_a_set_cancel_stops_the_render_at_once():
+    cancel = zraster.Cancel()
+    cancel.set()
+    start = time.perf_counter()
+    with pytest.raises(zraster.RenderCancelled):
+        zraster.render(HEAVY, cancel=cancel)
+    assert time.perf_counter() - start < 1.0
+
+
+def test_cancel_from_another_thread_stops_a_running_render():
+    scene = zraster.load(HEAVY)
+    start = time.perf_counter()
+    full = zraster.render_result(scene)
+    full_time = time.perf_counter() - start
+    cancel = zraster.Cancel()
+    threading.Timer(full_time / 10, cancel.set).start()
+    start = time.perf_counter()
+    with pytest.raises(zraster.RenderCancelled):
+        zraster.render(scene, cancel=cancel)
+    stopped = time.perf_counter() - start
+    print(f"\nfull render {full_time:.3f} s, cancelled after {stopped:.3f} s")
+    assert stopped < full_time * 0.8
+    # A Cancel that is never set changes nothing.
+    np.testing.assert_array_equal(zraster.render(scene, cancel=zraster.Cancel()), full.image)
+
+
+def test_service_time_budget_is_a_504():
+    with TestClient(create_app(Settings(render_timeout_ms=1))) as client:
+        r = client.post("/render", json=HEAVY)
+        assert r.status_code == 504
+        assert r.json()["error"] == "render_timeout" and "1 ms" in r.json()["message"]
+        # The slot was given back: the next small render succeeds.
+    with TestClient(create_app(Settings(render_timeout_ms=60_000, max_concurrent_renders=1))) as client:
+        assert client.post("/render", json={"width": 8, "height": 8}).status_code == 200
+
+
+def test_service_render_slots_answer_503_with_retry_after_when_full(monkeypatch):
+    import zraster.app as app_module
+
+    entered, release = threading.Event(), threading.Event()
+    real = app_module.render_result
+
+    def held(*args, **kwargs):  # keeps the one slot taken until the test lets go
+        entered.set()
+        release.wait(10)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(app_module, "render_result", held)
+    with TestClient(create_app(Settings(max_concurrent_renders=1, queue_wait_ms=0))) as client:
+        with ThreadPoolExecutor(1) as pool:
+            first = pool.submit(client.post, "/render", json={"width": 8, "height": 8})
+            assert entered.wait(10)
+            second = client.post("/render", json={"width": 8, "height": 8})
+            release.set()
+            assert first.result().status_code == 200
+        assert second.status_code == 503
+        assert second.headers["retry-after"] == "1" and second.json()["error"] == "busy"
+        assert client.post("/render", json={"width": 8, "height": 8}).status_code == 200  # the slot came back

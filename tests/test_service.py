@@ -12,6 +12,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # bench/ for the load helpers
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -259,3 +261,16 @@ def test_sigterm_lets_the_request_in_flight_finish_then_exits(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_many_renders_leave_the_server_rss_where_it_was():
+    # The load benchmark does 5000 (docs/service.md); 1500 here keeps CI short.
+    from bench.load import memory_over_renders, start_server
+    proc, url = start_server()
+    try:
+        before, after = memory_over_renders(url, 1500, proc.pid)
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    print(f"\nRSS {before:.1f} MiB after 100 renders, {after:.1f} MiB after 1500")
+    assert after <= before * 1.05

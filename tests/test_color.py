@@ -211,6 +211,7 @@ def test_shapes_one_color_many_colors_and_empty():
     (([[1, 0, 0], [0, "x", 0]], "rgb", "yiq"), "values[1][1]: expected a number, got 'x'"),
     (([[1, 0, 0], [True, 0, 0]], "rgb", "yiq"), "values[1][0]: expected a number, got True"),
     (([[1, 0, 0], [0, 0]], "rgb", "yiq"), "values[1]: a rgb color has 3 components, got 2"),
+    (([[]], "rgb", "yiq"), "values: a rgb color has 3 components, got 0"),
     (("red", "rgb", "yiq"), "values: expected a color or a list of colors, got str"),
     (([1, 0, 0], "dominant", "rgb"), "from: dominant is a target space only"),
     (([550], "rgb", "wavelength"), "to: wavelength is a source space only"),

@@ -274,3 +274,16 @@ def test_many_renders_leave_the_server_rss_where_it_was():
         proc.wait(10)
     print(f"\nRSS {before:.1f} MiB after 100 renders, {after:.1f} MiB after 1500")
     assert after <= before * 1.05
+
+
+def test_schemathesis_finds_no_server_error_and_no_schema_violation(server, tmp_path):
+    # Generated from openapi/openapi.json against the live server, bounded and seeded. Every
+    # check but "a schema-valid request must be accepted": the schema cannot say that eye and
+    # target differ or that an index is in range, so some schema-valid scenes are rightly 422.
+    spec = Path(__file__).resolve().parent.parent / "openapi" / "openapi.json"
+    cli = Path(sys.executable).parent / "schemathesis"  # installed beside this Python
+    run = subprocess.run([str(cli), "run", str(spec), "-u", server, "-c", "all",
+                          "--exclude-checks", "positive_data_acceptance", "-n", "40", "--seed", "20261213",
+                          "--generation-deterministic", "--phases", "examples,coverage,fuzzing"],
+                         capture_output=True, text=True, cwd=tmp_path, timeout=600)
+    assert run.returncode == 0, run.stdout[-4000:]

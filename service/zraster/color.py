@@ -74,7 +74,7 @@ def convert(values, src: str, dst: str) -> np.ndarray:
         raise ValueError(f"to: {dst} is a source space only")
     k_src, k_dst = components(src), components(dst)
     arr = _as_array(values, src, k_src)
-    if arr.size == 0 and (arr.ndim == 1 or arr.shape[-1] in (0, k_src)):
+    if len(arr) == 0:  # no colors; [[]] is one color with no components, an error below
         return np.empty((0, k_dst))
     single = arr.ndim == 1
     rows = arr.reshape(1, -1) if single else arr

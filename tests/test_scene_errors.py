@@ -39,7 +39,7 @@ CASES = [
     (with_("objects.0.mesh.triangles", [[0, 1, 2], [0, 1, 40]]),
      "objects[0].mesh.triangles[1]: index 40 out of range (3 positions)"),
     (with_("objects.0.mesh.triangles", [[0, -1, 2]]), "objects[0].mesh.triangles[0]: index -1 is negative"),
-    (with_("objects.0.mesh.triangles", [[0, 1.5, 2]]), "objects[0].mesh.triangles: must hold integer indices only"),
+    (with_("objects.0.mesh.triangles", [[0, 1.5, 2]]), "objects[0].mesh.triangles: must hold integer indices below 2^32 only"),
     (with_("objects.0.mesh.triangles", [[0, 1, 2**40]]), "index 1099511627776 out of range"),
     (with_("objects.0.mesh.positions", [[0, 0, 0], [1, 0], [0, 1, 0]]), "objects[0].mesh.positions: every row must be 3 numbers"),
     (with_("objects.0.mesh.positions", [[0, 0, 0], [1, 0, "x"], [0, 1, 0]]), "objects[0].mesh.positions: must hold numbers only"),

@@ -13,7 +13,7 @@ import os
 import re
 import threading
 import time
-from contextlib import asynccontextmanager
+from contextlib import asynccontextmanager, contextmanager
 from dataclasses import dataclass, fields
 from typing import Literal
 
@@ -150,14 +150,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                               "convert colors between models.")
     app.state.settings = settings
     app.openapi = lambda: _openapi(app)
-    # Bounds the renders in flight, so a burst of heavy scenes waits instead of
-    # exhausting memory; a request that cannot get a slot in time gets a 503.
+    # Bounds the renders in flight, parsing included, so a burst of heavy scenes waits
+    # instead of exhausting memory; a request that cannot get a slot in time gets a 503.
     slots = threading.BoundedSemaphore(settings.max_concurrent_renders)
 
-    def bounded_render(scene, **options):
+    @contextmanager
+    def render_slot():
         if not slots.acquire(timeout=settings.queue_wait_ms / 1000):
             raise ApiError(503, "busy", f"all {settings.max_concurrent_renders} render slots are busy; retry shortly",
                            headers={"Retry-After": "1"})
+        try:
+            yield
+        finally:
+            slots.release()
+
+    def budgeted_render(scene, **options):
         cancel = Cancel()
         timer = threading.Timer(settings.render_timeout_ms / 1000, cancel.set)
         timer.start()
@@ -168,7 +175,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                                   f"{settings.render_timeout_ms} ms and was stopped") from None
         finally:
             timer.cancel()
-            slots.release()
 
     @app.exception_handler(ApiError)
     async def api_error(request: Request, e: ApiError):
@@ -200,13 +206,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                      format: Literal["png", "exr", "tiff"] = Query("png", description="png, exr or tiff"),
                      compression: int = Query(PNG_COMPRESSION, ge=0, le=9,
                                               description="PNG zlib level: 0 fastest .. 9 smallest")):
-        start = time.perf_counter()
-        scene = load(body, settings.limits())
-        parsed = time.perf_counter()
-        result = bounded_render(scene, linear=format == "exr")
-        rendered = time.perf_counter()
-        data = encode(result.linear if format == "exr" else result.image, format, compression=compression)
-        encoded = time.perf_counter() - rendered
+        with render_slot():
+            start = time.perf_counter()
+            scene = load(body, settings.limits())
+            parsed = time.perf_counter()
+            result = budgeted_render(scene, linear=format == "exr")
+            rendered = time.perf_counter()
+            data = encode(result.linear if format == "exr" else result.image, format, compression=compression)
+            encoded = time.perf_counter() - rendered
         headers = {"Server-Timing": _server_timing(parsed - start, result.stats, encoded),
                    "X-Zraster-Stats": json.dumps(result.stats.as_dict())}
         return Response(data, media_type=FORMATS[format], headers=headers)

@@ -311,8 +311,9 @@ class _Reader:
             raise SceneError(f"{path}: every row must be 3 numbers (got shape {list(arr.shape)})")
         kinds = "iu" if indices else "iuf"
         if arr.dtype.kind not in kinds:
-            what = "integer indices" if indices and arr.dtype.kind == "f" else "numbers"
-            raise SceneError(f"{path}: must hold {what} only, got {self.describe_dtype(arr)}")
+            if indices and arr.dtype.kind in "fO":  # non-integers, or integers beyond 64 bits
+                raise SceneError(f"{path}: must hold integer indices below 2^32 only, got {self.describe_dtype(arr)}")
+            raise SceneError(f"{path}: must hold numbers only, got {self.describe_dtype(arr)}")
         if not indices:
             bad = ~np.isfinite(arr)
             if bad.any():

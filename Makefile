@@ -7,7 +7,7 @@ PORT ?= 8000
 PY := $(VENV)/bin/python
 SOURCES := $(shell find core service -type f -not -path '*/__pycache__/*') CMakeLists.txt pyproject.toml
 
-.PHONY: serve test deps core-test pytest sanitize fuzz fuzz-slice stress openapi bench bench-speed clean
+.PHONY: serve test deps core-test pytest sanitize fuzz fuzz-slice stress openapi bench bench-speed load clean
 
 serve: deps
 	$(VENV)/bin/zraster serve --host $(HOST) --port $(PORT)
@@ -64,6 +64,9 @@ openapi: deps
 bench: deps
 	$(PY) -m bench.accuracy --out docs
 	$(PY) -m bench.color_speed
+
+load: deps
+	$(PY) -m bench.load --out docs
 
 bench-speed: deps
 	scripts/install-system-deps.sh speed

@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import json
+import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
 import zraster
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # bench/ for the load helpers
 from zraster.app import Settings, create_app
 
 HEAVY = {"width": 1024, "height": 768, "ambient": 0.2, "lights": [{"type": "point", "position": [2, 3, 4]}],
@@ -78,3 +82,30 @@ def test_service_render_slots_answer_503_with_retry_after_when_full(monkeypatch)
         assert second.status_code == 503
         assert second.headers["retry-after"] == "1" and second.json()["error"] == "busy"
         assert client.post("/render", json={"width": 8, "height": 8}).status_code == 200  # the slot came back
+
+
+def test_a_client_that_disconnects_mid_render_leaves_no_work_running():
+    import httpx
+    from bench.load import cpu_seconds, start_server
+
+    slow = {"width": 1024, "height": 1024, "render": {"samples": 16},
+            "lights": [{"type": "point", "position": [i % 5 - 2, i // 5 - 2, 4], "intensity": 0.05} for i in range(25)],
+            "objects": [{"primitive": {"type": "sphere", "segments": 64, "rings": 32}, "material": {"ks": 0.5}},
+                        {"primitive": {"type": "cube", "size": 3}, "transform": {"translate": [0, 0, -2]}}]}
+    proc, url = start_server()
+    try:
+        with httpx.Client(timeout=60) as c:  # how long the whole render takes here
+            start = time.perf_counter()
+            assert c.post(url + "/render", json=slow).status_code == 200
+            full = time.perf_counter() - start
+        with pytest.raises(httpx.ReadTimeout):
+            httpx.post(url + "/render", json=slow, timeout=min(0.3, full / 4))
+        time.sleep(0.3)  # the server notices within ~0.1 s and the core within a band
+        cpu = cpu_seconds(proc.pid)
+        time.sleep(max(0.5, full / 2))
+        busy = cpu_seconds(proc.pid) - cpu
+        print(f"\nfull render {full:.2f} s; CPU after the client left: {busy:.2f} s")
+        assert busy < 0.2 * max(0.5, full / 2) * 2  # near idle, not rendering on both cores
+    finally:
+        proc.terminate()
+        proc.wait(10)

@@ -8,6 +8,7 @@ concurrent renders use every core while the event loop stays free.
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import re
@@ -107,6 +108,25 @@ async def json_body(request: Request) -> bytes:
     return bytes(body)
 
 
+async def watched_body(request: Request, body: bytes = Depends(json_body)):
+    """The body, and a Cancel that is set when the client goes away before its answer."""
+    cancel = Cancel()
+
+    async def watch():
+        while not cancel.is_set:
+            if await request.is_disconnected():
+                cancel.set()
+                request.state.client_gone = True
+                return
+            await asyncio.sleep(0.1)
+
+    task = asyncio.create_task(watch())  # only after the body is read: it listens on receive()
+    try:
+        yield body, cancel
+    finally:
+        task.cancel()
+
+
 def _server_timing(parse: float, stats, encode_s: float) -> str:
     parts = [("parse", parse), ("setup", stats.seconds_setup), ("cull_clip", stats.seconds_cull_clip),
              ("raster", stats.seconds_raster), ("shade", stats.seconds_shade),
@@ -164,13 +184,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             slots.release()
 
-    def budgeted_render(scene, **options):
-        cancel = Cancel()
+    def budgeted_render(scene, request: Request, cancel: Cancel, **options):
         timer = threading.Timer(settings.render_timeout_ms / 1000, cancel.set)
         timer.start()
         try:
             return render_result(scene, cancel=cancel, threads=min(settings.render_threads, 256), **options)
         except RenderCancelled:
+            if getattr(request.state, "client_gone", False):  # nobody is listening: stop, say so in the log
+                raise ApiError(499, "client_gone", "the client closed the connection; the render was stopped") from None
             raise ApiError(504, "render_timeout", f"the render took longer than the budget of "
                                                   f"{settings.render_timeout_ms} ms and was stopped") from None
         finally:
@@ -202,15 +223,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
               responses={200: {"description": "The rendered image",
                                "content": {media: {} for media in FORMATS.values()}}, **RENDER_ERRORS},
               summary="Render a scene to PNG, EXR (linear float) or TIFF")
-    def render_route(body: bytes = Depends(json_body),
+    def render_route(request: Request, watched=Depends(watched_body),
                      format: Literal["png", "exr", "tiff"] = Query("png", description="png, exr or tiff"),
                      compression: int = Query(PNG_COMPRESSION, ge=0, le=9,
                                               description="PNG zlib level: 0 fastest .. 9 smallest")):
+        body, cancel = watched
         with render_slot():
             start = time.perf_counter()
             scene = load(body, settings.limits())
             parsed = time.perf_counter()
-            result = budgeted_render(scene, linear=format == "exr")
+            result = budgeted_render(scene, request, cancel, linear=format == "exr")
             rendered = time.perf_counter()
             data = encode(result.linear if format == "exr" else result.image, format, compression=compression)
             encoded = time.perf_counter() - rendered

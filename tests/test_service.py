@@ -287,3 +287,22 @@ def test_schemathesis_finds_no_server_error_and_no_schema_violation(server, tmp_
                           "--generation-deterministic", "--phases", "examples,coverage,fuzzing"],
                          capture_output=True, text=True, cwd=tmp_path, timeout=600)
     assert run.returncode == 0, run.stdout[-4000:]
+
+
+def test_depth_aov_as_float_exr_and_16_bit_png(client):
+    doc = dict(lit_spheres(64, 48), camera={"eye": [0, 0, 5], "near": 1, "far": 11})
+    expected = zraster.render_result(doc, depth=True).depth
+    exr = client.post("/render?format=exr&aov=depth", json=doc)
+    assert exr.status_code == 200
+    z = zraster.decode(exr.content, "exr")
+    z = z[..., 0] if z.ndim == 3 else z
+    np.testing.assert_allclose(z, expected.astype(np.float32), rtol=1e-7)
+    assert np.isinf(z).any() and (z[np.isfinite(z)] > 3).all()
+    png = client.post("/render?aov=depth", json=doc)
+    gray = zraster.decode(png.content, "png")
+    gray = gray[..., 0] if gray.ndim == 3 else gray
+    assert gray.dtype == np.uint16
+    hit = np.isfinite(expected)
+    np.testing.assert_array_equal(gray[hit], np.floor((expected[hit] - 1) / 10 * 65535 + 0.5).astype(np.uint16))
+    assert (gray[~hit] == 65535).all()
+    assert client.post("/render?format=tiff&aov=depth", json=doc).json()["field"] == "query.aov"

@@ -18,6 +18,7 @@ from contextlib import asynccontextmanager, contextmanager
 from dataclasses import dataclass, fields
 from typing import Literal
 
+import numpy as np
 from fastapi import Depends, FastAPI, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
@@ -26,7 +27,7 @@ from fastapi.responses import JSONResponse, Response
 from . import __version__, schema
 from ._core import CORE_VERSION
 from .color import convert
-from .image import FORMATS, PNG_COMPRESSION, encode
+from .image import FORMATS, PNG_COMPRESSION, depth_png, encode
 from ._core import RenderCancelled
 from .render import Cancel, render_result
 from .scene import Limits, SceneError, SceneTooLarge, load, parse_json
@@ -226,15 +227,26 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def render_route(request: Request, watched=Depends(watched_body),
                      format: Literal["png", "exr", "tiff"] = Query("png", description="png, exr or tiff"),
                      compression: int = Query(PNG_COMPRESSION, ge=0, le=9,
-                                              description="PNG zlib level: 0 fastest .. 9 smallest")):
+                                              description="PNG zlib level: 0 fastest .. 9 smallest"),
+                     aov: Literal["color", "depth"] = Query(
+                         "color", description="color, or depth: eye-space depth as float EXR (inf where empty) "
+                                              "or 16-bit PNG (0 at near, 65535 at far and where empty)")):
         body, cancel = watched
+        if aov == "depth" and format == "tiff":
+            raise ApiError(422, "invalid_request", "query.aov: depth is written as exr or png, not tiff", "query.aov")
         with render_slot():
             start = time.perf_counter()
             scene = load(body, settings.limits())
             parsed = time.perf_counter()
-            result = budgeted_render(scene, request, cancel, linear=format == "exr")
+            result = budgeted_render(scene, request, cancel, linear=format == "exr" and aov == "color",
+                                     depth=aov == "depth")
             rendered = time.perf_counter()
-            data = encode(result.linear if format == "exr" else result.image, format, compression=compression)
+            if aov == "depth":
+                pixels = (result.depth.astype(np.float32) if format == "exr"
+                          else depth_png(result.depth, scene.camera.near, scene.camera.far))
+            else:
+                pixels = result.linear if format == "exr" else result.image
+            data = encode(pixels, format, compression=compression)
             encoded = time.perf_counter() - rendered
         headers = {"Server-Timing": _server_timing(parsed - start, result.stats, encoded),
                    "X-Zraster-Stats": json.dumps(result.stats.as_dict())}

@@ -22,7 +22,8 @@ def _oiio():
 
 
 def encode(pixels: np.ndarray, fmt: str = "png", *, compression: int = PNG_COMPRESSION) -> bytes:
-    """Encode an (H, W, 3) image: uint8 for png and tiff, float32 for exr.
+    """Encode an (H, W, 3) image (uint8 for png and tiff, float32 for exr) or an (H, W) one
+    (uint16 for png, float32 for exr: a depth image).
 
     compression is PNG's zlib level, 0 (none, fastest) to 9 (smallest).
     """
@@ -31,11 +32,16 @@ def encode(pixels: np.ndarray, fmt: str = "png", *, compression: int = PNG_COMPR
     if isinstance(compression, bool) or not isinstance(compression, int) or not 0 <= compression <= 9:
         raise ValueError(f"compression: expected an integer 0 .. 9, got {compression!r}")
     oiio = _oiio()
-    want = np.float32 if fmt == "exr" else np.uint8
-    if pixels.dtype != want or pixels.ndim != 3 or pixels.shape[2] != 3:
-        raise ValueError(f"{fmt}: needs an (H, W, 3) {np.dtype(want).name} array")
-    height, width, _ = pixels.shape
-    spec = oiio.ImageSpec(width, height, 3, oiio.FLOAT if fmt == "exr" else oiio.UINT8)
+    gray = pixels.ndim == 2
+    want = np.float32 if fmt == "exr" else (np.uint16 if gray else np.uint8)
+    if pixels.dtype != want or not (gray or (pixels.ndim == 3 and pixels.shape[2] == 3)) or (gray and fmt == "tiff"):
+        raise ValueError(f"{fmt}: needs an (H, W, 3) {np.dtype(want).name} array" +
+                         ("" if fmt == "tiff" else f" or an (H, W) {np.dtype(want).name} one"))
+    height, width = pixels.shape[:2]
+    kind = {np.dtype(np.float32): oiio.FLOAT, np.dtype(np.uint16): oiio.UINT16, np.dtype(np.uint8): oiio.UINT8}
+    spec = oiio.ImageSpec(width, height, 1 if gray else 3, kind[pixels.dtype])
+    if gray:
+        spec.channelnames = ("Z",) if fmt == "exr" else ("Y",)
     if fmt == "exr":
         spec.attribute("compression", "zip")
     elif fmt == "png":
@@ -47,7 +53,7 @@ def encode(pixels: np.ndarray, fmt: str = "png", *, compression: int = PNG_COMPR
         out = oiio.ImageOutput.create(path)
         if out is None or not out.open(path, spec):
             raise RuntimeError(f"OpenImageIO cannot write {fmt}: {oiio.geterror()}")
-        ok = out.write_image(np.ascontiguousarray(pixels))
+        ok = out.write_image(np.ascontiguousarray(pixels[..., None] if gray else pixels))  # (H, W, channels)
         error = out.geterror()
         out.close()
         if not ok:
@@ -56,8 +62,14 @@ def encode(pixels: np.ndarray, fmt: str = "png", *, compression: int = PNG_COMPR
             return f.read()
 
 
+def depth_png(depth: np.ndarray, near: float, far: float) -> np.ndarray:
+    """Eye depth as 16-bit gray: 0 at the near plane, 65535 at far and where nothing was drawn."""
+    scaled = np.clip((np.nan_to_num(depth, posinf=far) - near) / (far - near), 0, 1)
+    return np.floor(scaled * 65535 + 0.5).astype(np.uint16)
+
+
 def decode(data: bytes, suffix: str = "png") -> np.ndarray:
-    """Read an encoded image back (uint8 for png/tiff, float32 for exr)."""
+    """Read an encoded image back (uint8 for png/tiff, float32 for exr; 16-bit png as uint16)."""
     oiio = _oiio()
     with tempfile.TemporaryDirectory(prefix="zraster-") as tmp:
         path = os.path.join(tmp, f"image.{suffix}")
@@ -67,7 +79,9 @@ def decode(data: bytes, suffix: str = "png") -> np.ndarray:
         if inp is None:
             raise ValueError(f"not a readable {suffix} image: {oiio.geterror()}")
         try:
-            pixels = inp.read_image(oiio.FLOAT if suffix == "exr" else oiio.UINT8)
+            native = inp.spec().format
+            fmt = oiio.FLOAT if suffix == "exr" else (oiio.UINT16 if native == oiio.UINT16 else oiio.UINT8)
+            pixels = inp.read_image(fmt)
         finally:
             inp.close()
         return np.asarray(pixels)

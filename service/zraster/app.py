@@ -109,8 +109,34 @@ async def json_body(request: Request) -> bytes:
     return bytes(body)
 
 
-async def watched_body(request: Request, body: bytes = Depends(json_body)):
-    """The body, and a Cancel that is set when the client goes away before its answer."""
+async def scene_body(request: Request) -> tuple[bytes, dict]:
+    """The scene JSON and any mesh files: a JSON body, or multipart/form-data with a part
+    named scene and one part per mesh file (objects name them as {"mesh": {"file": ...}})."""
+    media = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if media != "multipart/form-data":
+        return await json_body(request), {}
+    cap = request.app.state.settings.max_body_bytes
+    declared = request.headers.get("content-length")
+    if declared is None or not declared.isdigit():
+        raise ApiError(411, "length_required", "a multipart body needs a Content-Length")
+    if int(declared) > cap:
+        raise ApiError(413, "too_large", f"the body of {declared} bytes exceeds the limit of {cap} bytes")
+    try:
+        form = await request.form(max_files=256, max_fields=256, max_part_size=cap)
+    except Exception as e:  # malformed multipart: starlette raises its own HTTP errors
+        raise ApiError(422, "invalid_request", f"body: not readable multipart/form-data ({getattr(e, 'detail', e)})") from None
+    parts = {}
+    for name, value in form.multi_items():
+        parts[name] = await value.read() if hasattr(value, "read") else str(value).encode()
+    await form.close()
+    if "scene" not in parts:
+        raise ApiError(422, "invalid_request", "scene: a multipart body needs a part named scene", "scene")
+    scene = parts.pop("scene")
+    return scene, parts
+
+
+async def watched_body(request: Request, body=Depends(scene_body)):
+    """The scene, its files, and a Cancel that is set when the client goes away first."""
     cancel = Cancel()
 
     async def watch():
@@ -123,7 +149,7 @@ async def watched_body(request: Request, body: bytes = Depends(json_body)):
 
     task = asyncio.create_task(watch())  # only after the body is read: it listens on receive()
     try:
-        yield body, cancel
+        yield body[0], body[1], cancel
     finally:
         task.cancel()
 
@@ -143,13 +169,21 @@ def _openapi(app: FastAPI) -> dict:
     return app.openapi_schema
 
 
-def _json_request(name: str) -> dict:
+def _json_request(name: str, multipart: bool = False) -> dict:
     ref = {"$ref": f"#/components/schemas/{name}"}
-    return {"requestBody": {"required": True, "content": {"application/json": {"schema": ref}}}}
+    content = {"application/json": {"schema": ref}}
+    if multipart:
+        content["multipart/form-data"] = {"schema": {
+            "type": "object", "required": ["scene"],
+            "properties": {"scene": {"type": "string", "description": "the scene JSON"}},
+            "additionalProperties": {"type": "string", "format": "binary",
+                                     "description": "a mesh file (.obj, .stl, .ply, .glb) named by {\"mesh\": {\"file\": ...}}"}}}
+    return {"requestBody": {"required": True, "content": content}}
 
 
 ERRORS = {status: {"description": text, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}
-          for status, text in ((413, "The body or the scene exceeds a limit"),
+          for status, text in ((411, "A multipart body without Content-Length"),
+                               (413, "The body or the scene exceeds a limit"),
                                (415, "The body is not JSON"),
                                (422, "The request breaks the format; field names the culprit"))}
 RENDER_ERRORS = {**ERRORS, **{status: {"description": text, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}
@@ -220,7 +254,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def no_memory(request: Request, e: MemoryError):
         return _error(503, "no_memory", "the server has not enough memory for this render now")
 
-    @app.post("/render", response_class=Response, openapi_extra=_json_request("Scene"),
+    @app.post("/render", response_class=Response, openapi_extra=_json_request("Scene", multipart=True),
               responses={200: {"description": "The rendered image",
                                "content": {media: {} for media in FORMATS.values()}}, **RENDER_ERRORS},
               summary="Render a scene to PNG, EXR (linear float) or TIFF")
@@ -231,12 +265,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                      aov: Literal["color", "depth"] = Query(
                          "color", description="color, or depth: eye-space depth as float EXR (inf where empty) "
                                               "or 16-bit PNG (0 at near, 65535 at far and where empty)")):
-        body, cancel = watched
+        body, files, cancel = watched
         if aov == "depth" and format == "tiff":
             raise ApiError(422, "invalid_request", "query.aov: depth is written as exr or png, not tiff", "query.aov")
         with render_slot():
             start = time.perf_counter()
-            scene = load(body, settings.limits())
+            scene = load(body, settings.limits(), files=files)
             parsed = time.perf_counter()
             result = budgeted_render(scene, request, cancel, linear=format == "exr" and aov == "color",
                                      depth=aov == "depth")

@@ -140,8 +140,15 @@ def parse_json(text: str | bytes) -> Any:
         raise SceneError("scene: JSON nested too deeply") from None
 
 
-def load(doc: Any, limits: Limits | None = None) -> Scene:
-    """Validate a scene document once and convert it for the core."""
+MESH_FILE_TYPES = ("obj", "stl", "ply", "glb")
+
+
+def load(doc: Any, limits: Limits | None = None, files: Mapping[str, bytes] | None = None) -> Scene:
+    """Validate a scene document once and convert it for the core.
+
+    A mesh may be {"file": NAME}: NAME is looked up in files (the parts of a multipart
+    request), or, for a scene read from a path, relative to that file's folder.
+    """
     if isinstance(doc, Scene):
         return doc
     may_hold_booleans = True
@@ -160,7 +167,28 @@ def load(doc: Any, limits: Limits | None = None) -> Scene:
             raise SceneError(f"scene: cannot read {path}: {e.strerror}") from None
         may_hold_booleans = b"true" in data or b"false" in data
         doc = parse_json(data)
-    return _Reader(may_hold_booleans, limits or Limits()).scene(doc)
+        if files is None:
+            files = _Folder(path.parent)
+    return _Reader(may_hold_booleans, limits or Limits(), {} if files is None else files).scene(doc)
+
+
+class _Folder(Mapping):
+    """Mesh files beside a scene file (the CLI's and Python's case, never the service's)."""
+
+    def __init__(self, root: Path):
+        self.root = root
+
+    def __getitem__(self, name: str) -> bytes:
+        try:
+            return (self.root / name).read_bytes()
+        except OSError as e:
+            raise KeyError(f"{self.root / name}: {e.strerror}") from None
+
+    def __iter__(self):
+        return iter(())
+
+    def __len__(self) -> int:
+        return 0
 
 
 def _where(path: str, key: str | int) -> str:
@@ -186,9 +214,10 @@ def _kind(value: Any) -> str:
 class _Reader:
     """Walks one document; every check says where it failed."""
 
-    def __init__(self, may_hold_booleans: bool, limits: Limits):
+    def __init__(self, may_hold_booleans: bool, limits: Limits, files: Mapping[str, bytes]):
         self.may_hold_booleans = may_hold_booleans
         self.limits = limits
+        self.files = files
         self.triangles = 0
 
     def count_triangles(self, n: int, path: str) -> None:
@@ -438,7 +467,35 @@ class _Reader:
                       self.transform(d.get("transform", {}), f"{path}.transform"),
                       self.material(d.get("material", {}), f"{path}.material"), convex="primitive" in d)
 
+    def mesh_file(self, name: Any, path: str):
+        """A mesh file, read with trimesh as it is stored (no merging, no reordering)."""
+        if not isinstance(name, str) or "." not in name:
+            raise SceneError(f"{path}: expected a file name ending in .{', .'.join(MESH_FILE_TYPES)}")
+        kind = name.rsplit(".", 1)[1].lower()
+        if kind not in MESH_FILE_TYPES:
+            raise SceneError(f"{path}: {name!r} is not one of .{', .'.join(MESH_FILE_TYPES)}")
+        try:
+            data = self.files[name]
+        except KeyError as e:
+            raise SceneError(f"{path}: no mesh file {name!r} was given ({e.args[0] if e.args else 'no such part'})") from None
+        import io
+        import trimesh
+        try:
+            mesh = trimesh.load(io.BytesIO(data), file_type=kind, process=False, force="mesh")
+            positions = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+            triangles = np.asarray(mesh.faces)
+        except Exception as e:  # trimesh raises many kinds for a bad file
+            raise SceneError(f"{path}: cannot read {name!r} as {kind}: {type(e).__name__}: {e}"[:500]) from None
+        if (positions.ndim != 2 or positions.shape[1:] != (3,) or triangles.ndim != 2 or triangles.shape[1:] != (3,)
+                or len(triangles) == 0):
+            raise SceneError(f"{path}: cannot read {name!r} as {kind}: it holds no triangles")
+        return positions, triangles
+
     def mesh(self, value: Any, path: str):
+        if isinstance(value, Mapping) and "file" in value:
+            self.fields(value, path, ("file",))
+            raw_positions, raw_triangles = self.mesh_file(value["file"], f"{path}.file")
+            value = {"positions": raw_positions, "triangles": raw_triangles}
         d = self.fields(value, path, ("positions", "triangles", "normals"))
         for key in ("positions", "triangles"):
             if key not in d:

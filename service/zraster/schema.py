@@ -96,11 +96,12 @@ SCENE = _closed({
                 required=("type", "position", "u")),
     ]}},
     "objects": {"type": "array", "items": _closed({
-        "mesh": _closed({
-            "positions": ROWS,
-            "triangles": INDEX_ROWS,
-            "normals": ROWS,
-        }, required=("positions", "triangles")),
+        "mesh": {"oneOf": [
+            _closed({"positions": ROWS, "triangles": INDEX_ROWS, "normals": ROWS}, required=("positions", "triangles")),
+            _closed({"file": {"type": "string", "pattern": r"\.(obj|stl|ply|glb)$",
+                              "description": "a mesh file sent as a multipart part of this name (CLI: beside the scene file)"}},
+                    required=("file",)),
+        ]},
         "primitive": {"oneOf": [
             _primitive("cube", size=POSITIVE),
             _primitive("sphere", radius=POSITIVE,

@@ -27,6 +27,7 @@ from fastapi.responses import JSONResponse, Response
 from . import __version__, schema
 from ._core import CORE_VERSION
 from .color import convert
+from .diagram import chromaticity_png
 from .image import FORMATS, PNG_COMPRESSION, depth_png, encode
 from ._core import RenderCancelled
 from .render import Cancel, render_result
@@ -152,6 +153,29 @@ async def watched_body(request: Request, body=Depends(scene_body)):
         yield body[0], body[1], cancel
     finally:
         task.cancel()
+
+
+def _convert_request(body: bytes, keys: tuple[str, ...]) -> dict:
+    """A conversion-style body: exactly these keys, values a list of lists."""
+    try:
+        doc = parse_json(body)
+    except SceneError as e:
+        raise ApiError(422, "invalid_request", str(e).replace("scene: ", "body: ", 1)) from None
+    if not isinstance(doc, dict):
+        raise ApiError(422, "invalid_request", f"body: expected an object with {', '.join(keys)}")
+    for key in doc:
+        if key not in keys:
+            raise ApiError(422, "invalid_request", f"{key}: unknown field (known: {', '.join(keys)})", key)
+    for key in keys:
+        if key not in doc:
+            raise ApiError(422, "invalid_request", f"{key}: required", key)
+    values = doc["values"]
+    if not isinstance(values, list):
+        raise ApiError(422, "invalid_request", "values: expected a list of colors", "values")
+    for i, row in enumerate(values):
+        if not isinstance(row, list):
+            raise ApiError(422, "invalid_request", f"values[{i}]: expected a list of components", f"values[{i}]")
+    return doc
 
 
 def _server_timing(parse: float, stats, encode_s: float) -> str:
@@ -291,29 +315,25 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                          **ERRORS},
               summary="Convert colors between color models")
     def convert_route(body: bytes = Depends(json_body)) -> JSONResponse:
-        try:
-            doc = parse_json(body)
-        except SceneError as e:
-            raise ApiError(422, "invalid_request", str(e).replace("scene: ", "body: ", 1)) from None
-        if not isinstance(doc, dict):
-            raise ApiError(422, "invalid_request", "body: expected an object with from, to and values")
-        for key in doc:
-            if key not in ("from", "to", "values"):
-                raise ApiError(422, "invalid_request", f"{key}: unknown field (known: from, to, values)", key)
-        for key in ("from", "to", "values"):
-            if key not in doc:
-                raise ApiError(422, "invalid_request", f"{key}: required", key)
+        doc = _convert_request(body, ("from", "to", "values"))
         values = doc["values"]
-        if not isinstance(values, list):
-            raise ApiError(422, "invalid_request", "values: expected a list of colors", "values")
-        for i, row in enumerate(values):
-            if not isinstance(row, list):
-                raise ApiError(422, "invalid_request", f"values[{i}]: expected a list of components", f"values[{i}]")
         try:
             out = convert(values, doc["from"], doc["to"])
         except ValueError as e:
             raise ApiError(422, "invalid_request", str(e), _field_of(str(e))) from None
         return JSONResponse({"values": out.tolist()})
+
+    @app.post("/convert/diagram", response_class=Response, openapi_extra=_json_request("DiagramRequest"),
+              responses={200: {"description": "The CIE 1931 xy diagram as PNG", "content": {"image/png": {}}},
+                         **ERRORS},
+              summary="Draw colors on the CIE 1931 chromaticity diagram with the sRGB gamut")
+    def diagram_route(body: bytes = Depends(json_body)) -> Response:
+        doc = _convert_request(body, ("from", "values"))
+        try:
+            data = chromaticity_png(doc["values"], doc["from"])
+        except ValueError as e:
+            raise ApiError(422, "invalid_request", str(e), _field_of(str(e))) from None
+        return Response(data, media_type="image/png")
 
     @app.get("/healthz", summary="Liveness")
     def healthz() -> dict:

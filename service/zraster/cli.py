@@ -69,6 +69,23 @@ def _convert(args) -> int:
     return 0
 
 
+def _diagram(args) -> int:
+    import zraster
+    from .diagram import chromaticity_png
+
+    k = zraster.color.components(args.src) if args.src in zraster.SPACES else 0
+    if k == 0 or len(args.values) % k:
+        print(f"zraster diagram: give whole {args.src} colors ({k or '?'} numbers each)", file=sys.stderr)
+        return 2
+    try:
+        data = chromaticity_png([args.values[i:i + k] for i in range(0, len(args.values), k)] or None, args.src)
+    except ValueError as e:
+        print(f"zraster diagram: {e}", file=sys.stderr)
+        return 1
+    Path(args.output).write_bytes(data)
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="zraster", description="A small, exact z-buffer renderer and color converter.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -101,6 +118,12 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--to", dest="dst", required=True)
     c.add_argument("values", nargs="+", type=float, help="the components of one or more colors")
     c.set_defaults(run=_convert)
+
+    d = sub.add_parser("diagram", help="draw colors on the CIE 1931 chromaticity diagram")
+    d.add_argument("--from", dest="src", default="rgb")
+    d.add_argument("-o", "--output", required=True, help="PNG file")
+    d.add_argument("values", nargs="*", type=float, help="the components of the colors to mark")
+    d.set_defaults(run=_diagram)
     return p
 
 

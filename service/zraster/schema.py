@@ -139,6 +139,12 @@ CONVERT_REQUEST = _closed({
 }, required=("from", "to", "values"), title="ConvertRequest",
     examples=[{"from": "rgb", "to": "yiq", "values": [[1, 0, 0], [1, 1, 1]]}])
 
+DIAGRAM_REQUEST = _closed({
+    "from": {"enum": [s for s in SPACE_NAMES if s != "dominant"]},
+    "values": CONVERT_REQUEST["properties"]["values"],
+}, required=("from", "values"), title="DiagramRequest",
+    examples=[{"from": "rgb", "values": [[1, 0.5, 0], [0.2, 0.6, 1]]}])
+
 CONVERT_RESPONSE = _closed({"values": {"type": "array", "items": {"type": "array", "items": NUMBER}}},
                            required=("values",), title="ConvertResponse")
 
@@ -150,5 +156,5 @@ ERROR = _closed({
 
 
 def components() -> dict:
-    return copy.deepcopy({"Scene": SCENE, "ConvertRequest": CONVERT_REQUEST,
+    return copy.deepcopy({"Scene": SCENE, "ConvertRequest": CONVERT_REQUEST, "DiagramRequest": DIAGRAM_REQUEST,
                           "ConvertResponse": CONVERT_RESPONSE, "Error": ERROR})

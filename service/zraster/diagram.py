@@ -32,9 +32,7 @@ def chromaticity_png(values=None, space: str = "rgb") -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    points = np.empty((0, 2))
-    if values is not None and len(values):
-        points = convert(values, space, "xyy").reshape(-1, 3)[:, :2]
+    points = convert([] if values is None else values, space, "xyy").reshape(-1, 3)[:, :2]  # checks space too
     nm = np.arange(360.0, 831.0)
     locus = convert(nm[:, None], "wavelength", "xyy")[:, :2]
     primaries = convert(np.eye(3), "rgb", "xyy")[:, :2]

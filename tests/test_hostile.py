@@ -12,7 +12,7 @@ import time
 import httpx
 import pytest
 
-from test_service import _free_port
+from conftest import _free_port
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ def test_checked_in_openapi_matches_the_app():
 
 def test_routes_and_schemas_are_published():
     doc = json.loads(openapi.document())
-    assert set(doc["paths"]) == {"/render", "/convert", "/convert/diagram", "/healthz", "/version"}
+    assert set(doc["paths"]) == {"/render", "/convert", "/convert/diagram", "/examples", "/healthz", "/version"}
     body = doc["paths"]["/render"]["post"]["requestBody"]["content"]["application/json"]["schema"]
     assert body == {"$ref": "#/components/schemas/Scene"}
     assert set(doc["paths"]["/render"]["post"]["responses"]) >= {"200", "413", "415", "422"}

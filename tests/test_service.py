@@ -160,35 +160,7 @@ def test_settings_from_environment():
 
 # ---- a real uvicorn server ------------------------------------------------------------
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture(scope="module")
-def server():
-    port = _free_port()
-    # One core worker per render, so that two requests at once can only use both cores
-    # if the GIL is released around the core.
-    proc = subprocess.Popen([sys.executable, "-m", "zraster", "serve", "--port", str(port), "--render-threads", "1",
-                             "--max-side", "2048", "--max-triangles", "200000", "--log-level", "warning"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=dict(os.environ))
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 30
-    while True:
-        try:
-            if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                break
-        except httpx.HTTPError:
-            pass
-        if proc.poll() is not None or time.monotonic() > deadline:
-            proc.kill()
-            raise RuntimeError("server did not start: " + proc.stdout.read().decode())
-        time.sleep(0.1)
-    yield url
-    proc.terminate()
-    proc.wait(timeout=10)
+from conftest import _free_port  # noqa: E402  (the live server fixture lives in conftest)
 
 
 def test_live_server_png_matches_render(server):

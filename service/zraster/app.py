@@ -9,6 +9,7 @@ concurrent renders use every core while the event loop stays free.
 from __future__ import annotations
 
 import asyncio
+import importlib.resources
 import json
 import os
 import re
@@ -22,7 +23,7 @@ import numpy as np
 from fastapi import Depends, FastAPI, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import JSONResponse, Response
+from fastapi.responses import HTMLResponse, JSONResponse, Response
 
 from . import __version__, schema
 from ._core import CORE_VERSION
@@ -334,6 +335,25 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         except ValueError as e:
             raise ApiError(422, "invalid_request", str(e), _field_of(str(e))) from None
         return Response(data, media_type="image/png")
+
+    static = importlib.resources.files("zraster") / "static"
+    examples = importlib.resources.files("zraster") / "examples"
+
+    @app.get("/", response_class=HTMLResponse, include_in_schema=False)
+    def playground() -> HTMLResponse:
+        return HTMLResponse((static / "index.html").read_text(encoding="utf-8"))
+
+    @app.get("/static/{name}", include_in_schema=False)
+    def static_file(name: str) -> Response:
+        media = {"app.js": "text/javascript", "style.css": "text/css"}.get(name)
+        if media is None:  # only the page's own files, never a path from the request
+            return _error(404, "not_found", f"no static file {name!r}")
+        return Response((static / name).read_bytes(), media_type=media)
+
+    @app.get("/examples", summary="The example scenes, by name")
+    def example_scenes() -> dict:
+        return {p.name[:-5]: json.loads(p.read_text(encoding="utf-8"))
+                for p in sorted(examples.iterdir(), key=lambda p: p.name) if p.name.endswith(".json")}
 
     @app.get("/healthz", summary="Liveness")
     def healthz() -> dict:

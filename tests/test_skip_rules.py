@@ -103,3 +103,19 @@ def test_the_color_endpoint_never_touches_the_renderer(monkeypatch):
         assert calls == []
         assert client.post("/render", json=lit_spheres(8, 8)).status_code == 200
         assert calls == [1]  # the spy does see renders
+
+
+def test_the_faces_debug_view_shows_kept_faces_green_and_culled_ones_red():
+    cube = {"primitive": {"type": "cube", "size": 1.2}, "transform": {"rotate_deg": [20, 30, 0]}}
+    normal = zraster.render_result(doc([cube]))
+    debug = zraster.render_result(doc([cube]), debug_faces=True)
+    assert debug.stats.triangles_culled == normal.stats.triangles_culled == 6  # counted, and drawn
+    green = (debug.image[..., 1] > 2 * debug.image[..., 0])
+    red = (debug.image[..., 0] > 2 * debug.image[..., 1])
+    assert green.sum() > 300 and red.sum() == 0  # a closed cube hides its back faces behind its front
+    inside = zraster.render_result(doc([cube], render={"cull": "front"}), debug_faces=True)
+    assert (inside.image[..., 0] > 2 * inside.image[..., 1]).sum() > 300  # now the front faces are the culled ones
+    with TestClient(__import__("zraster.app").app.create_app()) as client:
+        r = client.post("/render?aov=faces", json=doc([cube]))
+        assert r.status_code == 200
+        np.testing.assert_array_equal(zraster.decode(r.content), debug.image)

@@ -132,6 +132,8 @@ typedef struct zr_scene {
     int32_t threads;    /* workers: 0 = one per core; the image is the same for any count */
     const volatile int32_t *cancel; /* or NULL: set *cancel nonzero, from any thread, to stop
                                        the render between objects, bands or triangle batches */
+    int32_t debug_faces; /* 1: draw every face, green where the cull mode keeps it and red where
+                            it would be culled, shaded by |N.V|; 0: the normal image */
 } zr_scene;
 
 /* What one render did: counts per pipeline stage and seconds per stage. */

@@ -144,9 +144,10 @@ void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first,
             continue;
         }
         bool back = det < 0;
-        if ((cull == ZR_CULL_BACK && back) || (cull == ZR_CULL_FRONT && !back)) {
+        bool culled = (cull == ZR_CULL_BACK && back) || (cull == ZR_CULL_FRONT && !back);
+        if (culled) {
             f.stats.triangles_culled++;
-            continue;
+            if (!f.scene.debug_faces) continue;  // the debug view draws it, in red
         }
         unsigned oa = f.vertices[idx[0]].code, ob = f.vertices[idx[1]].code, oc = f.vertices[idx[2]].code;
         if (oa & ob & oc & kFrustum) {
@@ -155,6 +156,7 @@ void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first,
         }
 
         Triangle out{{idx[0], idx[1], idx[2]}, object, 0, back};
+        out.culled = culled;
         if (f.scene.shading == ZR_SHADE_FLAT) {
             const double *p = o.positions;
             dvec3 p0(p[3 * tri[0]], p[3 * tri[0] + 1], p[3 * tri[0] + 2]);

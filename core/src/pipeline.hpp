@@ -95,6 +95,7 @@ struct Triangle {
     uint32_t object;
     uint32_t face;   // index into Frame::flat_color under flat shading
     bool back;       // a drawn back face: lit with its normal flipped
+    bool culled = false;  // debug_faces: a face the cull mode would have removed
     // Set by setup_triangles: twice the window area in 1/kSubpixel^2 px, and the
     // samples the bounding box covers (k: columns, r: rows; empty when k0 > k1).
     int64_t area = 0;

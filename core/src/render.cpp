@@ -165,6 +165,7 @@ void check_scene(const zr_scene &s) {
             "render.depth: unknown value");
     require(finite(s.background, 3) && finite(s.ambient, 3), "background, ambient: must be finite");
     require(s.threads >= 0 && s.threads <= 256, "threads: must be 0 (one per core) .. 256");
+    require(s.debug_faces == 0 || s.debug_faces == 1, "debug_faces: must be 0 or 1");
     check_camera(s.camera);
     require(s.n_lights == 0 || s.lights, "lights: NULL");
     require(s.n_objects == 0 || s.objects, "objects: NULL");
@@ -194,7 +195,8 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.sh = f.height * f.n;
         f.guard = double((1 << 22) / std::max(f.width, f.height) - 1);
         f.band_rows = 16;
-        f.depth_test = !(scene->n_objects == 1 && scene->objects[0].convex && scene->cull != ZR_CULL_NONE);
+        f.depth_test = !(scene->n_objects == 1 && scene->objects[0].convex && scene->cull != ZR_CULL_NONE &&
+                         !scene->debug_faces);
         f.threads = scene->threads > 0 ? scene->threads
                                        : int(std::max(1u, std::min(64u, std::thread::hardware_concurrency())));
         f.camera = zr::make_camera(scene->camera, f.width, f.height);

@@ -107,8 +107,14 @@ void sample_weights(const Frame &f, const Vertex *v[3], int64_t k, int64_t r, do
 
 dvec3 shade_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, LightingCount &count) {
     const Triangle &tri = f.triangles[t];
-    if (f.scene.shading == ZR_SHADE_FLAT) return f.flat_color[tri.face];
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
+    if (f.scene.debug_faces) {
+        dvec3 n = safe_normalize(glm::cross(v[1]->world - v[0]->world, v[2]->world - v[0]->world));
+        dvec3 to_eye = f.camera.ortho ? f.camera.to_eye : safe_normalize(f.camera.eye - v[0]->world);
+        double shade = 0.35 + 0.65 * std::fabs(glm::dot(n, to_eye));
+        return shade * (tri.culled ? dvec3(0.9, 0.15, 0.1) : dvec3(0.15, 0.8, 0.25));
+    }
+    if (f.scene.shading == ZR_SHADE_FLAT) return f.flat_color[tri.face];
     double w[3];
     sample_weights(f, v, k, r, w);
     if (f.scene.shading == ZR_SHADE_GOURAUD) {

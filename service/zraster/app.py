@@ -287,9 +287,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                      format: Literal["png", "exr", "tiff"] = Query("png", description="png, exr or tiff"),
                      compression: int = Query(PNG_COMPRESSION, ge=0, le=9,
                                               description="PNG zlib level: 0 fastest .. 9 smallest"),
-                     aov: Literal["color", "depth"] = Query(
-                         "color", description="color, or depth: eye-space depth as float EXR (inf where empty) "
-                                              "or 16-bit PNG (0 at near, 65535 at far and where empty)")):
+                     aov: Literal["color", "depth", "faces"] = Query(
+                         "color", description="color; depth: eye-space depth as float EXR (inf where empty) "
+                                              "or 16-bit PNG (0 at near, 65535 at far and where empty); faces: "
+                                              "every face, green where the cull mode keeps it, red where it culls it")):
         body, files, cancel = watched
         if aov == "depth" and format == "tiff":
             raise ApiError(422, "invalid_request", "query.aov: depth is written as exr or png, not tiff", "query.aov")
@@ -297,8 +298,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             start = time.perf_counter()
             scene = load(body, settings.limits(), files=files)
             parsed = time.perf_counter()
-            result = budgeted_render(scene, request, cancel, linear=format == "exr" and aov == "color",
-                                     depth=aov == "depth")
+            result = budgeted_render(scene, request, cancel, linear=format == "exr" and aov != "depth",
+                                     depth=aov == "depth", debug_faces=aov == "faces")
             rendered = time.perf_counter()
             if aov == "depth":
                 pixels = (result.depth.astype(np.float32) if format == "exr"

@@ -70,7 +70,7 @@ class RenderResult:
     stats: Stats
 
 
-def _pack(scene: Scene, keep: list, threads: int, cancel: Cancel | None):
+def _pack(scene: Scene, keep: list, threads: int, cancel: Cancel | None, debug_faces: bool = False):
     """The zr_scene for a Scene; keep holds every buffer the structs point into."""
     ffi = _core.ffi
     s = ffi.new("zr_scene *")
@@ -113,15 +113,17 @@ def _pack(scene: Scene, keep: list, threads: int, cancel: Cancel | None):
     s.samples, s.encoding, s.depth_mode = r.samples, _ENCODING[r.encoding], _DEPTH[r.depth]
     s.threads = threads
     s.cancel = _core.ffi.NULL if cancel is None else cancel._flag
+    s.debug_faces = int(debug_faces)
     return s
 
 
 def render_result(scene, *, linear: bool = False, depth: bool = False, threads: int = 0,
-                  cancel: Cancel | None = None) -> RenderResult:
+                  cancel: Cancel | None = None, debug_faces: bool = False) -> RenderResult:
     """Render and return the image, optionally the linear float image and the depth, and the stats.
 
     threads: the core's workers for this render, 0 for one per core; the image does not
-    depend on it. The GIL is released while the core runs, so Python threads render in
+    depend on it. debug_faces: draw every face, green where the cull mode keeps it, red
+    where it would be culled. The GIL is released while the core runs, so Python threads render in
     parallel too.
     """
     if isinstance(threads, bool) or not isinstance(threads, int) or not 0 <= threads <= 256:
@@ -129,7 +131,7 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
     scene = load(scene)
     ffi, lib = _core.ffi, _core.lib
     keep: list = []
-    packed = _pack(scene, keep, threads, cancel)
+    packed = _pack(scene, keep, threads, cancel, debug_faces)
     image = np.empty((scene.height, scene.width, 3), dtype=np.uint8)
     hdr = np.empty((scene.height, scene.width, 3), dtype=np.float32) if linear else None
     z = np.empty((scene.height, scene.width)) if depth else None

@@ -86,6 +86,23 @@ def _diagram(args) -> int:
     return 0
 
 
+def _batch(args) -> int:
+    import zraster
+    from .batch import run
+
+    if args.engine == "dask" and not args.address:
+        print("zraster batch: --engine dask needs --address of a scheduler", file=sys.stderr)
+        return 2
+    try:
+        written = run(args.scenes, args.out, workers=args.workers,
+                      address=args.address if args.engine == "dask" else None, progress=not args.quiet)
+    except zraster.SceneError as e:
+        print(f"zraster batch: {e}", file=sys.stderr)
+        return 1
+    print(f"wrote {len(written)} images to {args.out}")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="zraster", description="A small, exact z-buffer renderer and color converter.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -124,6 +141,16 @@ def parser() -> argparse.ArgumentParser:
     d.add_argument("-o", "--output", required=True, help="PNG file")
     d.add_argument("values", nargs="*", type=float, help="the components of the colors to mark")
     d.set_defaults(run=_diagram)
+
+    b = sub.add_parser("batch", help="render many scene files to DIR/<name>.png")
+    b.add_argument("scenes", nargs="+", help="scene .json files")
+    b.add_argument("--out", required=True, help="output folder")
+    b.add_argument("--engine", choices=["local", "dask"], default="local",
+                   help="local: threads on this machine's cores; dask: an existing Dask cluster")
+    b.add_argument("--address", help="the Dask scheduler, e.g. tcp://10.0.0.5:8786")
+    b.add_argument("--workers", type=int, help="local threads (default: one per core)")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(run=_batch)
     return p
 
 

@@ -16,7 +16,6 @@ import argparse
 import json
 import os
 import random
-import socket
 import statistics
 import subprocess
 import sys
@@ -26,6 +25,8 @@ from collections import defaultdict
 from pathlib import Path
 
 import httpx
+
+from bench.server import start_server
 
 CLK = os.sysconf("SC_CLK_TCK")
 
@@ -50,22 +51,6 @@ def heavy(rng: random.Random) -> dict:
 def conversion(rng: random.Random) -> dict:
     return {"from": "rgb", "to": rng.choice(["lab", "yiq", "hsv", "xyz", "dominant"]),
             "values": [[rng.random(), rng.random(), rng.random()] for _ in range(rng.choice([1, 100, 1000]))]}
-
-
-def start_server(*args: str):
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "zraster", "serve", "--port", str(port), "--log-level", "warning", *args])
-    url = f"http://127.0.0.1:{port}"
-    for _ in range(300):
-        try:
-            if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                return proc, url
-        except httpx.HTTPError:
-            time.sleep(0.1)
-    proc.kill()
-    raise RuntimeError("the server did not start")
 
 
 def cpu_seconds(pid: int) -> float:

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import statistics
 import subprocess
 import sys
@@ -225,28 +224,11 @@ def _jsonable(doc: dict, binary: bool = False) -> dict:
     return conv(doc)
 
 
-def _serve():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "zraster", "serve", "--port", str(port), "--log-level", "warning",
-                             "--max-side", "4096", "--max-triangles", "2000000"])
-    import httpx
-    url = f"http://127.0.0.1:{port}"
-    for _ in range(300):
-        try:
-            if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                return proc, url
-        except httpx.HTTPError:
-            time.sleep(0.1)
-    proc.kill()
-    raise RuntimeError("the server did not start")
-
-
 def measure(quick: bool, reps: int) -> dict:
     import httpx
     results = {"scenes": [], "scaling": [], "end_to_end": []}
-    proc, url = _serve()
+    from bench.server import start_server
+    proc, url = start_server("--max-side", "4096", "--max-triangles", "2000000")
     client = httpx.Client(timeout=120)  # one kept-alive connection, as a real client would use
     try:
         for name, original in scenes(quick).items():

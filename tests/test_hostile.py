@@ -4,30 +4,19 @@ from __future__ import annotations
 
 import json
 import socket
-import subprocess
-import sys
 import threading
 import time
 
 import httpx
 import pytest
 
-from conftest import _free_port
+from conftest import start_server
 
 
 @pytest.fixture(scope="module")
 def small_server():
-    port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "zraster", "serve", "--port", str(port), "--log-level", "warning",
-                             "--max-body-bytes", "2000000", "--max-triangles", "20000"])
-    url = f"http://127.0.0.1:{port}"
-    for _ in range(300):
-        try:
-            if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                break
-        except httpx.HTTPError:
-            time.sleep(0.1)
-    yield port, url
+    proc, url = start_server("--max-body-bytes", "2000000", "--max-triangles", "20000")
+    yield int(url.rsplit(":", 1)[1]), url
     proc.terminate()
     proc.wait(10)
     assert proc.returncode in (0, -15)  # it never crashed

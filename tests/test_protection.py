@@ -86,7 +86,8 @@ def test_service_render_slots_answer_503_with_retry_after_when_full(monkeypatch)
 
 def test_a_client_that_disconnects_mid_render_leaves_no_work_running():
     import httpx
-    from bench.load import cpu_seconds, start_server
+    from bench.load import cpu_seconds
+    from bench.server import start_server
 
     slow = {"width": 1024, "height": 1024, "render": {"samples": 16},
             "lights": [{"type": "point", "position": [i % 5 - 2, i // 5 - 2, 4], "intensity": 0.05} for i in range(25)],

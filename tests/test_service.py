@@ -160,7 +160,7 @@ def test_settings_from_environment():
 
 # ---- a real uvicorn server ------------------------------------------------------------
 
-from conftest import _free_port  # noqa: E402  (the live server fixture lives in conftest)
+from conftest import start_server  # noqa: E402  (the live server helper)
 
 
 def test_live_server_png_matches_render(server):
@@ -209,17 +209,8 @@ def test_two_concurrent_renders_use_both_cores(server):
 
 def test_sigterm_lets_the_request_in_flight_finish_then_exits(tmp_path):
     import signal
-    port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "zraster", "serve", "--port", str(port), "--log-level", "warning"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    url = f"http://127.0.0.1:{port}"
+    proc, url = start_server()
     try:
-        for _ in range(300):
-            try:
-                if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
         doc = dict(lit_spheres(1024, 768), render={"samples": 16})
         with ThreadPoolExecutor(1) as pool:
             pending = pool.submit(httpx.post, url + "/render", json=doc, timeout=60)
@@ -237,7 +228,8 @@ def test_sigterm_lets_the_request_in_flight_finish_then_exits(tmp_path):
 
 def test_many_renders_leave_the_server_rss_where_it_was():
     # The load benchmark does 5000 (docs/service.md); 1500 here keeps CI short.
-    from bench.load import memory_over_renders, start_server
+    from bench.load import memory_over_renders
+    from bench.server import start_server
     proc, url = start_server()
     try:
         before, after = memory_over_renders(url, 1500, proc.pid)

@@ -1,15 +1,15 @@
 // zr_render: checks the scene, then runs the stages in the lecture's order:
 // transform, back-face detection and clipping, z-buffer rasterization, shading.
+#include "parallel.hpp"
 #include "pipeline.hpp"
 #include "status.hpp"
 
 #include <algorithm>
 #include <atomic>
 #include <chrono>
-#include <exception>
-#include <thread>
 #include <cmath>
 #include <string>
+#include <thread>
 
 namespace zr {
 
@@ -95,10 +95,8 @@ void run_bands(Frame &f, const zr_target &target) {
     const int bands = int(f.bins.size());
     const int workers = std::max(1, std::min(f.threads, bands));
     std::vector<Band> band(static_cast<size_t>(workers));  // one set of buffers per worker, reused
-    std::vector<std::exception_ptr> failure(static_cast<size_t>(workers));
     std::atomic<int> next{0};
-    auto work = [&](int w) {
-        Band &b = band[size_t(w)];
+    auto work = [&](Band &b) {
         try {
             for (int i = next++; i < bands; i = next++) {
                 check_cancel(f.scene);
@@ -121,17 +119,14 @@ void run_bands(Frame &f, const zr_target &target) {
                 b.seconds_resolve += std::chrono::duration<double>(Clock::now() - t2).count();
             }
         } catch (...) {
-            failure[size_t(w)] = std::current_exception();
             next = bands;  // the others stop at their next band
+            throw;
         }
     };
     Clock::time_point start = Clock::now();
-    std::vector<std::thread> pool;
-    for (int w = 1; w < workers; ++w) pool.emplace_back(work, w);
-    work(0);
-    for (std::thread &t : pool) t.join();
-    for (const std::exception_ptr &e : failure)
-        if (e) std::rethrow_exception(e);
+    parallel_for(workers, size_t(workers), 1, [&](size_t begin, size_t end) {
+        for (size_t w = begin; w < end; ++w) work(band[w]);
+    });
     double wall = std::chrono::duration<double>(Clock::now() - start).count(), busy = 0;
     for (const Band &b : band) {
         f.stats.fragments_tested += b.fragments_tested;

@@ -567,7 +567,7 @@ class _Reader:
                 m[r, c] = self.number(x, f"{path}[{r}][{c}]")
         if list(m[3]) != [0, 0, 0, 1]:
             raise SceneError(f"{path}[3]: an affine matrix has the last row [0, 0, 0, 1]")
-        det = np.linalg.det(m[:3, :3])
+        det = _det3(m[:3, :3].tolist())
         if not det != 0 or not math.isfinite(det):
             raise SceneError(f"{path}: singular matrix (normals need its inverse)")
         return m
@@ -597,15 +597,26 @@ class _Reader:
         )
 
 
+def _mul3(a, b):
+    return [[sum(a[i][k] * b[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+
+
+def _det3(m) -> float:
+    # Plain arithmetic, not numpy.linalg: BLAS would wake its spinning threads on every scene.
+    return (m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]))
+
+
 def compose_trs(t, angles, s) -> np.ndarray:
     """T * Rz * Ry * Rx * S, rotations by the right-hand rule."""
     rx, ry, rz = angles
     cx, sx, cy, sy, cz, sz = math.cos(rx), math.sin(rx), math.cos(ry), math.sin(ry), math.cos(rz), math.sin(rz)
-    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    Rx = [[1, 0, 0], [0, cx, -sx], [0, sx, cx]]
+    Ry = [[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]]
+    Rz = [[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]]
+    S = [[s[0], 0, 0], [0, s[1], 0], [0, 0, s[2]]]
     m = np.eye(4)
-    m[:3, :3] = Rz @ Ry @ Rx @ np.diag(s)
+    m[:3, :3] = _mul3(_mul3(_mul3(Rz, Ry), Rx), S)
     m[:3, 3] = t
     return m
 

@@ -75,6 +75,13 @@ def test_flat_lights_once_per_triangle_and_gouraud_once_per_vertex():
     assert phong.lighting_evaluations == phong.samples_shaded
 
 
+def test_one_sample_per_pixel_needs_no_sample_buffer():
+    one = zraster.render_result(doc([sphere()]))
+    four = zraster.render_result(doc([sphere()], render={"samples": 4}))
+    assert one.stats.sample_buffer == 0 and four.stats.sample_buffer == 1
+    assert one.stats.samples_shaded > 0
+
+
 def test_an_empty_scene_is_a_clear():
     r = zraster.render_result({"width": 64, "height": 40, "background": [0.5, 0.25, 1]}, depth=True)
     assert r.stats.bands_cleared == 3 and r.stats.samples_shaded == 0 and r.stats.depth_buffer == 0

@@ -155,6 +155,8 @@ typedef struct zr_stats {
     uint64_t specular_evaluations;/* light-point pairs with ks > 0 and N.L > 0 */
     uint64_t bands_cleared;       /* bands no triangle touches: filled, not rendered */
     uint64_t depth_buffer;        /* 1 if a depth buffer was used, 0 if none was needed */
+    uint64_t sample_buffer;       /* 1 if samples were summed in a buffer before the resolve;
+                                     0 with one sample per pixel, stored as it is shaded */
     double seconds_setup;         /* lights, matrices, vertex transform */
     double seconds_cull_clip;     /* back faces, view volume, clipping */
     /* The bands are rasterized, shaded and resolved in parallel: these three split

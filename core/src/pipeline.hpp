@@ -158,7 +158,7 @@ bool project_vertex(const Frame &f, Vertex &v);            // clip.cpp
 unsigned outcode(const dvec4 &c, double guard);            // clip.cpp
 void setup_triangles(Frame &f);                            // raster.cpp: orientation, bounds, bins
 void raster_band(const Frame &f, Band &b, bool keep_depth); // raster.cpp
-void shade_band(const Frame &f, Band &b);                  // shade.cpp
+void shade_band(const Frame &f, Band &b, const zr_target &target);  // shade.cpp
 void resolve_band(const Frame &f, const Band &b, const zr_target &target);  // shade.cpp
 void clear_band(const Frame &f, const Band &b, const zr_target &target);    // shade.cpp
 

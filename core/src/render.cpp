@@ -111,7 +111,7 @@ void run_bands(Frame &f, const zr_target &target) {
                 }
                 raster_band(f, b, target.depth != nullptr);
                 Clock::time_point t1 = Clock::now();
-                shade_band(f, b);
+                shade_band(f, b, target);
                 Clock::time_point t2 = Clock::now();
                 resolve_band(f, b, target);
                 b.seconds_raster += std::chrono::duration<double>(t1 - t0).count();
@@ -232,6 +232,7 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.stats.seconds_cull_clip += zr::seconds_since(clock);
         zr::run_bands(f, *target);
         f.stats.depth_buffer = f.depth_test && f.stats.bands_cleared < f.bins.size() ? 1 : 0;
+        f.stats.sample_buffer = f.n > 1 && f.stats.bands_cleared < f.bins.size() ? 1 : 0;
         if (stats) *stats = f.stats;
     });
 }

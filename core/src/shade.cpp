@@ -138,9 +138,24 @@ uint8_t quantize(double c, bool srgb) {
 
 }  // namespace
 
+namespace {
+
+void store_pixel(const Frame &f, const zr_target &target, size_t p, const dvec3 &mean) {
+    const bool srgb = f.scene.encoding == ZR_ENCODE_SRGB;
+    for (int c = 0; c < 3; ++c) {
+        target.rgb8[3 * p + c] = quantize(mean[c], srgb);
+        if (target.linear) target.linear[3 * p + c] = float(mean[c]);
+    }
+}
+
+}  // namespace
+
 // Deferred: only the sample's nearest triangle is lit, once, whatever the overdraw.
-void shade_band(const Frame &f, Band &b) {
-    b.pixel_sum.assign(size_t(b.rows) * size_t(f.width), dvec3(0));
+// With one sample per pixel the sample is the pixel: stored at once, no sum is kept.
+void shade_band(const Frame &f, Band &b, const zr_target &target) {
+    const bool direct = f.n == 1;
+    if (direct) b.pixel_sum.clear();
+    else b.pixel_sum.assign(size_t(b.rows) * size_t(f.width), dvec3(0));
     const int64_t first = int64_t(b.row0) * f.n;
     for (int64_t r = 0; r < int64_t(b.rows) * f.n; ++r)
         for (int64_t k = 0; k < f.sw; ++k) {
@@ -150,7 +165,9 @@ void shade_band(const Frame &f, Band &b) {
                 c = shade_sample(f, t, k, first + r, b.lighting);
                 b.samples_shaded++;
             }
-            b.pixel_sum[size_t(r / f.n) * size_t(f.width) + size_t(k / f.n)] += c;
+            size_t pixel = size_t(r / f.n) * size_t(f.width) + size_t(k / f.n);
+            if (direct) store_pixel(f, target, size_t(b.row0) * size_t(f.width) + pixel, c);
+            else b.pixel_sum[pixel] += c;
         }
 }
 
@@ -180,15 +197,8 @@ void clear_band(const Frame &f, const Band &b, const zr_target &target) {
 
 void resolve_band(const Frame &f, const Band &b, const zr_target &target) {
     const double inv = 1.0 / double(f.n * f.n);
-    const bool srgb = f.scene.encoding == ZR_ENCODE_SRGB;
     const size_t first = size_t(b.row0) * size_t(f.width);
-    for (size_t p = 0; p < b.pixel_sum.size(); ++p) {
-        dvec3 mean = b.pixel_sum[p] * inv;
-        for (int c = 0; c < 3; ++c) {
-            target.rgb8[3 * (first + p) + c] = quantize(mean[c], srgb);
-            if (target.linear) target.linear[3 * (first + p) + c] = float(mean[c]);
-        }
-    }
+    for (size_t p = 0; p < b.pixel_sum.size(); ++p) store_pixel(f, target, first + p, b.pixel_sum[p] * inv);
     if (!target.depth) return;
     for (int j = 0; j < b.rows; ++j)
         for (int i = 0; i < f.width; ++i) {

@@ -37,6 +37,7 @@ class Stats:
     specular_evaluations: int
     bands_cleared: int
     depth_buffer: int
+    sample_buffer: int
     seconds_setup: float
     seconds_cull_clip: float
     seconds_raster: float

@@ -7,6 +7,13 @@ import tempfile
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+from hypothesis.configuration import set_hypothesis_home_dir
+
+# Tests write only to temporary folders: hypothesis keeps nothing in the tree.
+set_hypothesis_home_dir(tempfile.mkdtemp(prefix="zraster-hypothesis-"))
+settings.register_profile("zraster", database=None)
+settings.load_profile("zraster")
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # bench/ holds the server helper
 from bench.server import start_server  # noqa: E402

@@ -27,6 +27,9 @@ import numpy as np
 
 import zraster
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+import reference  # noqa: E402  (its look_at and perspective, the same matrices as glm's)
+
 LIGHTS = [{"type": "point", "position": [5, 8, 10], "intensity": [0.9, 0.9, 0.85]},
           {"type": "directional", "direction": [-1, -1, -1], "intensity": 0.3}]
 
@@ -141,8 +144,6 @@ class Llvmpipe:
         self.fbo = self.ctx.framebuffer(color_attachments=[self.ctx.texture((W, H), 4, dtype="f4")],
                                         depth_attachment=self.ctx.depth_texture((W, H)))
         cam = scene.camera
-        sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-        import reference
         vp = reference.perspective(cam.fov_y_deg, W / H, cam.near, cam.far) @ reference.look_at(
             np.array(cam.eye), np.array(cam.target), np.array(cam.up))
         self.program["view_proj"].write(vp.T.astype("f4").tobytes())

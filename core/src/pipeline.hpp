@@ -96,9 +96,8 @@ struct Triangle {
     uint32_t face;   // index into Frame::flat_color under flat shading
     bool back;       // a drawn back face: lit with its normal flipped
     bool culled = false;  // debug_faces: a face the cull mode would have removed
-    // Set by setup_triangles: twice the window area in 1/kSubpixel^2 px, and the
-    // samples the bounding box covers (k: columns, r: rows; empty when k0 > k1).
-    int64_t area = 0;
+    // Set by setup_triangles: the samples the bounding box covers (k: columns,
+    // r: rows; empty when k0 > k1).
     int32_t k0 = 0, k1 = -1, r0 = 0, r1 = -1;
     // The depth plane through the unsnapped vertices, q = q0 + dq_dx (x - x0) + dq_dy (y - y0)
     // in px: snapping moves coverage by 1/512 px at most, but never the depth of a surface.

@@ -136,7 +136,6 @@ void setup_triangles(Frame &f) {
             int64_t r0 = std::max<int64_t>(0, ceil_div(lo_y - offset, step));
             int64_t r1 = std::min<int64_t>(f.sh - 1, floor_div(hi_y - offset, step));
             if (k0 > k1 || r0 > r1) continue;
-            tri.area = area;
             tri.k0 = int32_t(k0), tri.k1 = int32_t(k1), tri.r0 = int32_t(r0), tri.r1 = int32_t(r1);
             depth_plane(tri, *v[0], *v[1], *v[2]);
         }

@@ -92,6 +92,18 @@ def _field_of(message: str) -> str | None:
     return match.group(1) if match and match.group(1) != "scene" else None
 
 
+def _refuse_declared_excess(request: Request, *, required: bool) -> int:
+    """The body limit, after refusing a declared Content-Length beyond it (and a missing one if required)."""
+    cap = request.app.state.settings.max_body_bytes
+    declared = request.headers.get("content-length")
+    if declared is None or not declared.isdigit():
+        if required:
+            raise ApiError(411, "length_required", "a multipart body needs a Content-Length")
+    elif int(declared) > cap:
+        raise ApiError(413, "too_large", f"the body of {declared} bytes exceeds the limit of {cap} bytes")
+    return cap
+
+
 async def json_body(request: Request) -> bytes:
     """The request body, refused early when it is not JSON or is too large."""
     content_type = request.headers.get("content-type", "")
@@ -99,10 +111,7 @@ async def json_body(request: Request) -> bytes:
     if media != "application/json" and not media.endswith("+json"):
         raise ApiError(415, "unsupported_media_type",
                        f"the body must be JSON (Content-Type: application/json), got {content_type or 'no Content-Type'}")
-    cap = request.app.state.settings.max_body_bytes
-    declared = request.headers.get("content-length")
-    if declared is not None and declared.isdigit() and int(declared) > cap:
-        raise ApiError(413, "too_large", f"the body of {declared} bytes exceeds the limit of {cap} bytes")
+    cap = _refuse_declared_excess(request, required=False)
     body = bytearray()
     async for chunk in request.stream():
         body += chunk
@@ -117,12 +126,7 @@ async def scene_body(request: Request) -> tuple[bytes, dict]:
     media = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if media != "multipart/form-data":
         return await json_body(request), {}
-    cap = request.app.state.settings.max_body_bytes
-    declared = request.headers.get("content-length")
-    if declared is None or not declared.isdigit():
-        raise ApiError(411, "length_required", "a multipart body needs a Content-Length")
-    if int(declared) > cap:
-        raise ApiError(413, "too_large", f"the body of {declared} bytes exceeds the limit of {cap} bytes")
+    cap = _refuse_declared_excess(request, required=True)  # the form parser reads all it is given
     try:
         form = await request.form(max_files=256, max_fields=256, max_part_size=cap)
     except Exception as e:  # malformed multipart: starlette raises its own HTTP errors

@@ -47,20 +47,30 @@ def _render(args) -> int:
     return 0
 
 
-def _convert(args) -> int:
+def _colors(args, command: str):
+    """The numbers of the command line as colors of --from, or None after saying what is wrong."""
     import zraster
 
     k = zraster.color.components(args.src) if args.src in zraster.SPACES else 0
     if k == 0:
-        print(f"zraster convert: --from: unknown color space {args.src!r}; known: {', '.join(zraster.SPACES)}",
+        print(f"zraster {command}: --from: unknown color space {args.src!r}; known: {', '.join(zraster.SPACES)}",
               file=sys.stderr)
-        return 2
+        return None
     if len(args.values) % k:
-        print(f"zraster convert: a {args.src} color has {k} components; got {len(args.values)} numbers",
+        print(f"zraster {command}: a {args.src} color has {k} components; got {len(args.values)} numbers",
               file=sys.stderr)
+        return None
+    return [args.values[i:i + k] for i in range(0, len(args.values), k)]
+
+
+def _convert(args) -> int:
+    import zraster
+
+    colors = _colors(args, "convert")
+    if colors is None:
         return 2
     try:
-        out = zraster.convert([args.values[i:i + k] for i in range(0, len(args.values), k)], args.src, args.dst)
+        out = zraster.convert(colors, args.src, args.dst)
     except ValueError as e:
         print(f"zraster convert: {e}", file=sys.stderr)
         return 1
@@ -70,15 +80,13 @@ def _convert(args) -> int:
 
 
 def _diagram(args) -> int:
-    import zraster
     from .diagram import chromaticity_png
 
-    k = zraster.color.components(args.src) if args.src in zraster.SPACES else 0
-    if k == 0 or len(args.values) % k:
-        print(f"zraster diagram: give whole {args.src} colors ({k or '?'} numbers each)", file=sys.stderr)
+    colors = _colors(args, "diagram")
+    if colors is None:
         return 2
     try:
-        data = chromaticity_png([args.values[i:i + k] for i in range(0, len(args.values), k)] or None, args.src)
+        data = chromaticity_png(colors or None, args.src)
     except ValueError as e:
         print(f"zraster diagram: {e}", file=sys.stderr)
         return 1

@@ -151,24 +151,25 @@ def load(doc: Any, limits: Limits | None = None, files: Mapping[str, bytes] | No
     """
     if isinstance(doc, Scene):
         return doc
-    may_hold_booleans = True
+    text = None
     if isinstance(doc, (bytes, bytearray, memoryview)):
-        data = bytes(doc)
-        may_hold_booleans = b"true" in data or b"false" in data
-        doc = parse_json(data)
+        text = bytes(doc)
     elif isinstance(doc, str) and doc.lstrip().startswith("{"):
-        may_hold_booleans = "true" in doc or "false" in doc
-        doc = parse_json(doc)
+        text = doc
     elif isinstance(doc, (str, os.PathLike)):
         path = Path(doc)
         try:
-            data = path.read_bytes()
+            text = path.read_bytes()
         except OSError as e:
             raise SceneError(f"scene: cannot read {path}: {e.strerror}") from None
-        may_hold_booleans = b"true" in data or b"false" in data
-        doc = parse_json(data)
         if files is None:
             files = _Folder(path.parent)
+    # JSON text holds a boolean only if it spells one: then arrays are walked to find it.
+    may_hold_booleans = True
+    if text is not None:
+        needles = ("true", "false") if isinstance(text, str) else (b"true", b"false")
+        may_hold_booleans = any(n in text for n in needles)
+        doc = parse_json(text)
     return _Reader(may_hold_booleans, limits or Limits(), {} if files is None else files).scene(doc)
 
 

@@ -29,7 +29,10 @@ target_link_libraries(zraster PRIVATE glm::glm Threads::Threads)
 target_compile_features(zraster PRIVATE cxx_std_17)
 target_compile_definitions(zraster PRIVATE ZR_CORE_VERSION="${PROJECT_VERSION}")
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-  target_compile_options(zraster PRIVATE -Wall -Wextra -Wpedantic)
+  target_compile_options(zraster PRIVATE -Wall -Wextra -Wpedantic
+    # No fused multiply-add on any path: every SIMD copy of the lighting gives the same
+    # bits. sqrt need not set errno, nor compares trap: then the lighting loops vectorize.
+    -ffp-contract=off -fno-math-errno -fno-trapping-math)
   # Only the zr_* functions of zraster.h are exported.
   target_link_options(zraster PRIVATE -Wl,--version-script=${CMAKE_CURRENT_SOURCE_DIR}/zraster.map)
 endif()
@@ -54,6 +57,6 @@ if(ZR_FUZZ)
   target_link_libraries(zraster_fuzz PRIVATE glm::glm Threads::Threads)
   target_compile_features(zraster_fuzz PRIVATE cxx_std_17)
   target_compile_definitions(zraster_fuzz PRIVATE ZR_CORE_VERSION="${PROJECT_VERSION}")
-  target_compile_options(zraster_fuzz PRIVATE -fsanitize=fuzzer)
+  target_compile_options(zraster_fuzz PRIVATE -fsanitize=fuzzer -ffp-contract=off -fno-math-errno -fno-trapping-math)
   target_link_options(zraster_fuzz PRIVATE -fsanitize=fuzzer)
 endif()

@@ -77,6 +77,13 @@ typedef enum zr_encoding { ZR_ENCODE_LINEAR = 0, ZR_ENCODE_SRGB = 1 } zr_encodin
  * covered sample of the next row (dx = -1/m on a straight edge). */
 typedef enum zr_depth_mode { ZR_DEPTH_PLANE = 0, ZR_DEPTH_INCREMENTAL = 1 } zr_depth_mode;
 
+typedef enum zr_simd {
+    ZR_SIMD_AUTO = 0,     /* the widest the CPU has */
+    ZR_SIMD_BASELINE = 1, /* x86-64 SSE2, or plain C++ elsewhere */
+    ZR_SIMD_AVX2 = 2,
+    ZR_SIMD_AVX512 = 3    /* AVX-512F */
+} zr_simd;
+
 typedef struct zr_camera {
     int32_t projection;  /* zr_projection */
     double eye[3], target[3], up[3];
@@ -134,6 +141,8 @@ typedef struct zr_scene {
                                        the render between objects, bands or triangle batches */
     int32_t debug_faces; /* 1: draw every face, green where the cull mode keeps it and red where
                             it would be culled, shaded by |N.V|; 0: the normal image */
+    int32_t simd;       /* zr_simd: the vector instructions the lighting may use; the image
+                           is the same bits on every path */
 } zr_scene;
 
 /* What one render did: counts per pipeline stage and seconds per stage. */
@@ -157,6 +166,7 @@ typedef struct zr_stats {
     uint64_t depth_buffer;        /* 1 if a depth buffer was used, 0 if none was needed */
     uint64_t sample_buffer;       /* 1 if samples were summed in a buffer before the resolve;
                                      0 with one sample per pixel, stored as it is shaded */
+    uint64_t simd;                /* the zr_simd path the lighting ran on (never ZR_SIMD_AUTO) */
     double seconds_setup;         /* lights, matrices, vertex transform */
     double seconds_cull_clip;     /* back faces, view volume, clipping */
     /* The bands are rasterized, shaded and resolved in parallel: these three split

@@ -1,14 +1,12 @@
 // Clip/cull stage: back-face detection, view-volume rejection, near-plane and
 // guard-band clipping, and projection to fixed-point window coordinates.
+#include "parallel.hpp"
 #include "pipeline.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 namespace zr {
-
-namespace {
-
-}  // namespace
 
 unsigned outcode(const dvec4 &c, double guard) {
     unsigned o = 0;
@@ -52,61 +50,193 @@ bool clip_before(const dvec4 &a, const dvec4 &b) {
 
 // Where edge ab meets the plane; computed from the edge's endpoints in a fixed
 // order, so the two triangles sharing an edge get the bitwise same vertex.
-Vertex intersect(const Vertex &p, const Vertex &q, int plane, double guard, int side) {
-    const Vertex &a = clip_before(p.clip, q.clip) ? p : q;
-    const Vertex &b = &a == &p ? q : p;
-    double da = plane_distance(plane, a.clip, guard), db = plane_distance(plane, b.clip, guard);
-    double t = da / (da - db);
+// A polygon vertex: its attributes, and its gouraud color on the side being drawn.
+struct Corner {
     Vertex v;
-    v.clip = a.clip + t * (b.clip - a.clip);
-    v.world = a.world + t * (b.world - a.world);
-    v.normal = a.normal + t * (b.normal - a.normal);
-    v.color[side] = a.color[side] + t * (b.color[side] - a.color[side]);
-    v.lit = uint8_t(1u << side);
-    return v;
+    dvec3 color;
+    uint32_t index;  // in Frame::vertices; kNoTriangle for a vertex made by clipping
+};
+
+Corner intersect(const Corner &p, const Corner &q, int plane, double guard) {
+    const Corner &a = clip_before(p.v.clip, q.v.clip) ? p : q;
+    const Corner &b = &a == &p ? q : p;
+    double da = plane_distance(plane, a.v.clip, guard), db = plane_distance(plane, b.v.clip, guard);
+    double t = da / (da - db);
+    Corner c;
+    c.v.clip = a.v.clip + t * (b.v.clip - a.v.clip);
+    c.v.world = a.v.world + t * (b.v.world - a.v.world);
+    c.v.normal = a.v.normal + t * (b.v.normal - a.v.normal);
+    c.color = a.color + t * (b.color - a.color);
+    c.index = kNoTriangle;
+    return c;
 }
 
 struct Polygon {
-    Vertex v[8];
-    uint32_t index[8];  // kNoTriangle for a vertex made by clipping
+    Corner c[8];
     int n = 0;
 };
 
 // Sutherland-Hodgman against one plane; attributes are linear in clip space.
-void clip_polygon(Polygon &poly, int plane, double guard, int side) {
+void clip_polygon(Polygon &poly, int plane, double guard) {
     Polygon out;
     for (int i = 0; i < poly.n; ++i) {
-        const Vertex &a = poly.v[i], &b = poly.v[(i + 1) % poly.n];
-        bool a_in = plane_distance(plane, a.clip, guard) >= 0;
-        bool b_in = plane_distance(plane, b.clip, guard) >= 0;
-        if (a_in) {
-            out.v[out.n] = a;
-            out.index[out.n++] = poly.index[i];
-        }
-        if (a_in != b_in) {
-            out.v[out.n] = intersect(a, b, plane, guard, side);
-            out.index[out.n++] = kNoTriangle;
-        }
+        const Corner &a = poly.c[i], &b = poly.c[(i + 1) % poly.n];
+        bool a_in = plane_distance(plane, a.v.clip, guard) >= 0;
+        bool b_in = plane_distance(plane, b.v.clip, guard) >= 0;
+        if (a_in) out.c[out.n++] = a;
+        if (a_in != b_in) out.c[out.n++] = intersect(a, b, plane, guard);
     }
     poly = out;
 }
 
-// Only vertices inside the near plane and the guard band are ever projected.
-bool project_once(const Frame &f, Vertex &v) {
-    return v.projected ? v.representable : project_vertex(f, v);
+// What the classification pass decided for one triangle.
+enum : uint8_t { kDrop = 0, kKeep = 1, kClip = 2, kBack = 4, kCulled = 8 };
+
+// A share of the scene's triangles: classified, then emitted, by one worker.
+struct Chunk {
+    uint64_t begin, end;               // in the sequence of the placed objects' triangles
+    uint64_t kept = 0, fans = 0;       // triangles it emits: kept as they are, from clipping
+    uint64_t out = 0;                  // where its first one goes in Frame::triangles
+    uint64_t first_clip = 0;           // its first entry in the list of clipped triangles
+    uint64_t edge_on = 0, culled = 0, outside = 0, clipped = 0;
+    LightingCount lighting;
+};
+
+// A clipped triangle's fan: [first, first + count) in the list of fan triangles.
+struct Fan {
+    uint64_t triangle;
+    uint64_t first;
+    int count;
+};
+
+// Walks the placed objects along a range of the triangle sequence.
+struct ObjectCursor {
+    const Frame &f;
+    size_t at;
+    ObjectCursor(const Frame &frame, uint64_t t) : f(frame) {
+        at = size_t(std::upper_bound(f.placed.begin(), f.placed.end(), t,
+                                     [](uint64_t i, const Placed &p) { return i < p.first_triangle; }) -
+                    f.placed.begin()) - 1;
+    }
+    const Placed &operator()(uint64_t t) {
+        while (at + 1 < f.placed.size() && t >= f.placed[at + 1].first_triangle) ++at;
+        return f.placed[at];
+    }
+};
+
+const uint32_t *source_triangle(const Frame &f, const Placed &at, uint64_t t) {
+    return f.scene.objects[at.object].triangles + 3 * (t - at.first_triangle);
 }
 
-uint32_t add_vertex(Frame &f, Vertex v) {
-    v.code = uint8_t(outcode(v.clip, f.guard));
-    project_vertex(f, v);
-    f.vertices.push_back(v);
-    return uint32_t(f.vertices.size() - 1);
+// Back-face detection and the view volume for one triangle.
+uint8_t classify(const Frame &f, const Placed &at, uint64_t t, Chunk &c) {
+    const uint32_t *tri = source_triangle(f, at, t);
+    const Vertex &a = f.vertices[at.first_vertex + tri[0]], &b = f.vertices[at.first_vertex + tri[1]],
+                 &d = f.vertices[at.first_vertex + tri[2]];
+    double det = facing_determinant(a.clip, b.clip, d.clip);
+    if (det == 0 || std::isnan(det)) {
+        c.edge_on++;
+        return kDrop;
+    }
+    bool back = det < 0;
+    int cull = f.scene.cull;
+    bool culled = (cull == ZR_CULL_BACK && back) || (cull == ZR_CULL_FRONT && !back);
+    if (culled) {
+        c.culled++;
+        if (!f.scene.debug_faces) return kDrop;  // the debug view draws it, in red
+    }
+    if (a.code & b.code & d.code & kFrustum) {
+        c.outside++;
+        return kDrop;
+    }
+    uint8_t flags = uint8_t((back ? kBack : 0) | (culled ? kCulled : 0));
+    if ((a.code | b.code | d.code) & (kNear | kGuard)) return flags | kClip;
+    if (!(a.representable && b.representable && d.representable)) {  // overflowed input
+        c.outside++;
+        return kDrop;
+    }
+    return flags | kKeep;
+}
+
+// The near plane and the guard band cut the triangle into a convex polygon: its
+// new vertices go to the end of Frame::vertices, its fan to `fans`.
+int clip_triangle(Frame &f, const Placed &at, uint64_t t, uint8_t kind, std::vector<Triangle> &fans) {
+    const uint32_t *tri = source_triangle(f, at, t);
+    const int side = (kind & kBack) ? 1 : 0;
+    const bool gouraud = f.scene.shading == ZR_SHADE_GOURAUD;
+    Polygon poly;
+    unsigned any = 0;
+    for (int k = 0; k < 3; ++k) {
+        uint32_t i = at.first_vertex + tri[k];
+        poly.c[k] = {f.vertices[i], gouraud ? f.vertex_color[i].side[side] : dvec3(0), i};
+        any |= f.vertices[i].code;
+    }
+    poly.n = 3;
+    if (any & kNear) clip_polygon(poly, 0, f.guard);
+    if (any & kGuard)
+        for (int plane = 1; plane <= 4 && poly.n >= 3; ++plane) clip_polygon(poly, plane, f.guard);
+    if (poly.n < 3) return 0;
+    for (int k = 0; k < poly.n; ++k) {
+        Corner &c = poly.c[k];
+        if (c.index != kNoTriangle) continue;  // an original vertex inside every plane: projected
+        c.v.code = uint8_t(outcode(c.v.clip, f.guard));
+        project_vertex(f, c.v);
+        c.index = uint32_t(f.vertices.size());
+        f.vertices.push_back(c.v);
+        if (gouraud) f.vertex_color.push_back({{c.color, c.color}});
+    }
+    for (int k = 0; k < poly.n; ++k)
+        if (!f.vertices[poly.c[k].index].representable) return -1;  // clip-space values overflowed
+    for (int k = 1; k + 1 < poly.n; ++k) {  // a fan over the clipped polygon
+        Triangle out{};
+        out.v[0] = poly.c[0].index, out.v[1] = poly.c[k].index, out.v[2] = poly.c[k + 1].index;
+        out.object = at.object;
+        out.back = kind & kBack;
+        out.culled = kind & kCulled;
+        fans.push_back(out);
+    }
+    return poly.n - 2;
+}
+
+// Flat shading: the face's own normal, lit once at its centroid.
+dvec3 flat_color(const Frame &f, const Placed &at, uint64_t t, bool back, LightingCount &count) {
+    const zr_object &o = f.scene.objects[at.object];
+    const uint32_t *tri = source_triangle(f, at, t);
+    const double *p = o.positions;
+    dvec3 p0(p[3 * tri[0]], p[3 * tri[0] + 1], p[3 * tri[0] + 2]);
+    dvec3 p1(p[3 * tri[1]], p[3 * tri[1] + 1], p[3 * tri[1] + 2]);
+    dvec3 p2(p[3 * tri[2]], p[3 * tri[2] + 1], p[3 * tri[2] + 2]);
+    dvec3 n = safe_normalize(at.normal_to_world * glm::cross(p1 - p0, p2 - p0));
+    dvec3 centroid = (f.vertices[at.first_vertex + tri[0]].world + f.vertices[at.first_vertex + tri[1]].world +
+                      f.vertices[at.first_vertex + tri[2]].world) / 3.0;
+    return illuminate(f, o.material, centroid, back ? -n : n, count);
+}
+
+// Gouraud lights each vertex once per side some drawn face needs.
+void light_vertices(Frame &f, const std::vector<uint8_t> &sides) {
+    f.vertex_color.resize(f.vertices.size());
+    uint64_t evaluations = 0, specular = 0;  // integer sums: the same for any split
+    parallel_for(f.threads, f.vertices.size(), 16384, [&](size_t begin, size_t end) {
+        LightingCount local;
+        size_t at = 0;
+        for (size_t i = begin; i < end; ++i) {
+            while (at + 1 < f.placed.size() && i >= f.placed[at + 1].first_vertex) ++at;
+            const zr_material &m = f.scene.objects[f.placed[at].object].material;
+            const Vertex &v = f.vertices[i];
+            for (int s = 0; s < 2; ++s)
+                if (sides[i] & (1u << s))
+                    f.vertex_color[i].side[s] = illuminate(f, m, v.world, s ? -v.normal : v.normal, local);
+        }
+        __atomic_fetch_add(&evaluations, local.evaluations, __ATOMIC_RELAXED);
+        __atomic_fetch_add(&specular, local.specular, __ATOMIC_RELAXED);
+    });
+    f.lighting.evaluations += evaluations;
+    f.lighting.specular += specular;
 }
 
 }  // namespace
 
 bool project_vertex(const Frame &f, Vertex &v) {
-    v.projected = true;
     v.inv_w = 1.0 / v.clip.w;
     double half_w = f.width * 0.5 * kSubpixel, half_h = f.height * 0.5 * kSubpixel;
     double x = (v.clip.x * v.inv_w + 1.0) * half_w, y = (1.0 - v.clip.y * v.inv_w) * half_h;
@@ -122,93 +252,111 @@ bool project_vertex(const Frame &f, Vertex &v) {
     const double limit = 1.5 * kGuardPixels * kSubpixel;  // keeps edge functions below 2^63
     v.representable = std::fabs(x) <= limit && std::fabs(y) <= limit && std::isfinite(v.depth) &&
                       std::isfinite(v.inv_w) && v.inv_w > 0;
-    v.X = v.representable ? std::llround(x) : 0;
-    v.Y = v.representable ? std::llround(y) : 0;
+    v.X = v.representable ? int32_t(std::llround(x)) : 0;  // |x| < 2^31 by the limit
+    v.Y = v.representable ? int32_t(std::llround(y)) : 0;
     v.x = x / kSubpixel, v.y = y / kSubpixel;
     return v.representable;
 }
 
-void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first,
-                          const dmat3 &normal_to_world) {
-    const zr_object &o = f.scene.objects[object];
-    const int cull = f.scene.cull;
-    for (uint64_t t = 0; t < o.n_triangles; ++t) {
-        if (t % 65536 == 65535) check_cancel(f.scene);
-        const uint32_t *tri = o.triangles + 3 * t;
-        uint32_t idx[3] = {first + tri[0], first + tri[1], first + tri[2]};
-        const dvec4 &a = f.vertices[idx[0]].clip, &b = f.vertices[idx[1]].clip,
-                    &c = f.vertices[idx[2]].clip;
-        double det = facing_determinant(a, b, c);
-        if (det == 0 || std::isnan(det)) {
-            f.stats.triangles_edge_on++;
-            continue;
-        }
-        bool back = det < 0;
-        bool culled = (cull == ZR_CULL_BACK && back) || (cull == ZR_CULL_FRONT && !back);
-        if (culled) {
-            f.stats.triangles_culled++;
-            if (!f.scene.debug_faces) continue;  // the debug view draws it, in red
-        }
-        unsigned oa = f.vertices[idx[0]].code, ob = f.vertices[idx[1]].code, oc = f.vertices[idx[2]].code;
-        if (oa & ob & oc & kFrustum) {
-            f.stats.triangles_outside++;
-            continue;
-        }
+void cull_and_clip(Frame &f) {
+    const uint64_t total = f.placed.empty() ? 0
+        : f.placed.back().first_triangle + f.scene.objects[f.placed.back().object].n_triangles;
+    // Fixed shares: results never depend on them, only the balance does.
+    const uint64_t n_chunks = std::max<uint64_t>(1, std::min<uint64_t>(uint64_t(f.threads) * 4, total / 16384));
+    std::vector<Chunk> chunks(n_chunks);
+    for (uint64_t c = 0; c < n_chunks; ++c) chunks[c].begin = total * c / n_chunks, chunks[c].end = total * (c + 1) / n_chunks;
+    BigVector<uint8_t> kind(total);
+    const bool gouraud = f.scene.shading == ZR_SHADE_GOURAUD, flat = f.scene.shading == ZR_SHADE_FLAT;
+    std::vector<uint8_t> sides(gouraud ? f.vertices.size() : 0);
+    std::vector<std::vector<uint64_t>> to_clip(n_chunks);
 
-        Triangle out{{idx[0], idx[1], idx[2]}, object, 0, back};
-        out.culled = culled;
-        if (f.scene.shading == ZR_SHADE_FLAT) {
-            const double *p = o.positions;
-            dvec3 p0(p[3 * tri[0]], p[3 * tri[0] + 1], p[3 * tri[0] + 2]);
-            dvec3 p1(p[3 * tri[1]], p[3 * tri[1] + 1], p[3 * tri[1] + 2]);
-            dvec3 p2(p[3 * tri[2]], p[3 * tri[2] + 1], p[3 * tri[2] + 2]);
-            dvec3 n = safe_normalize(normal_to_world * glm::cross(p1 - p0, p2 - p0));
-            const Vertex &va = f.vertices[idx[0]], &vb = f.vertices[idx[1]],
-                         &vc = f.vertices[idx[2]];
-            dvec3 centroid = (va.world + vb.world + vc.world) / 3.0;
-            f.flat_color.push_back(illuminate(f, o.material, centroid, back ? -n : n, f.lighting));
-            out.face = uint32_t(f.flat_color.size() - 1);
-        } else if (f.scene.shading == ZR_SHADE_GOURAUD) {
-            for (uint32_t i : idx) vertex_color(f, o.material, f.vertices[i], back, f.lighting);
+    // 1. Classify every triangle; gouraud marks the vertex sides it will need lit.
+    parallel_for(f.threads, n_chunks, 1, [&](size_t c0, size_t c1) {
+        for (size_t c = c0; c < c1; ++c) {
+            Chunk &chunk = chunks[c];
+            ObjectCursor objects(f, chunk.begin);
+            for (uint64_t t = chunk.begin; t < chunk.end; ++t) {
+                if (t % 65536 == 0) check_cancel(f.scene);
+                const Placed &at = objects(t);
+                uint8_t k = classify(f, at, t, chunk);
+                kind[t] = k;
+                if (k & kKeep) chunk.kept++;
+                if (k & kClip) to_clip[c].push_back(t);
+                if (gouraud && (k & (kKeep | kClip))) {
+                    const uint32_t *tri = source_triangle(f, at, t);
+                    uint8_t bit = uint8_t((k & kBack) ? 2 : 1);
+                    for (int i = 0; i < 3; ++i) __atomic_fetch_or(&sides[at.first_vertex + tri[i]], bit, __ATOMIC_RELAXED);
+                }
+            }
         }
+    });
+    if (gouraud) light_vertices(f, sides);
 
-        if (!((oa | ob | oc) & (kNear | kGuard))) {
-            bool ok = true;
-            for (uint32_t i : idx) ok &= project_once(f, f.vertices[i]);
-            if (ok) f.triangles.push_back(out);
-            else f.stats.triangles_outside++;
-            continue;
-        }
-        f.stats.triangles_clipped++;
-        Polygon poly;
-        for (int k = 0; k < 3; ++k) {
-            poly.v[k] = f.vertices[idx[k]];
-            poly.index[k] = idx[k];
-        }
-        poly.n = 3;
-        int side = back ? 1 : 0;
-        unsigned any = oa | ob | oc;
-        if (any & kNear) clip_polygon(poly, 0, f.guard, side);
-        if (any & kGuard)
-            for (int plane = 1; plane <= 4 && poly.n >= 3; ++plane)
-                clip_polygon(poly, plane, f.guard, side);
-        if (poly.n < 3) continue;
-        bool ok = true;
-        for (int k = 0; k < poly.n; ++k) {
-            if (poly.index[k] == kNoTriangle) poly.index[k] = add_vertex(f, poly.v[k]);
-            ok &= project_once(f, f.vertices[poly.index[k]]);
-        }
-        if (!ok) {  // clip-space values overflowed: nothing sensible to draw
-            f.stats.triangles_outside++;
-            continue;
-        }
-        for (int k = 1; k + 1 < poly.n; ++k) {  // a fan over the clipped polygon
-            out.v[0] = poly.index[0];
-            out.v[1] = poly.index[k];
-            out.v[2] = poly.index[k + 1];
-            f.triangles.push_back(out);
+    // 2. Clip the few triangles that cross the near plane or the guard band, in order.
+    std::vector<Triangle> fans;
+    std::vector<Fan> fan_of;
+    for (uint64_t c = 0; c < n_chunks; ++c) {
+        chunks[c].first_clip = fan_of.size();
+        for (uint64_t t : to_clip[c]) {
+            check_cancel(f.scene);
+            chunks[c].clipped++;
+            ObjectCursor objects(f, t);
+            uint64_t first = fans.size();
+            int count = clip_triangle(f, objects(t), t, kind[t], fans);
+            if (count < 0) {
+                fans.resize(first);
+                chunks[c].outside++;
+                count = 0;
+            }
+            fan_of.push_back({t, first, count});
+            chunks[c].fans += uint64_t(count);
         }
     }
+
+    // 3. Emit every kept triangle and fan in scene order, each set up for the rasterizer.
+    uint64_t out = 0;
+    for (Chunk &c : chunks) c.out = out, out += c.kept + c.fans;
+    f.triangles.resize(out);
+    if (flat) f.flat_color.resize(out);
+    parallel_for(f.threads, n_chunks, 1, [&](size_t c0, size_t c1) {
+        for (size_t c = c0; c < c1; ++c) {
+            Chunk &chunk = chunks[c];
+            ObjectCursor objects(f, chunk.begin);
+            uint64_t o = chunk.out, next_clip = chunk.first_clip;
+            for (uint64_t t = chunk.begin; t < chunk.end; ++t) {
+                uint8_t k = kind[t];
+                if (!(k & (kKeep | kClip))) continue;
+                const Placed &at = objects(t);
+                uint64_t begin = o;
+                if (k & kKeep) {
+                    const uint32_t *tri = source_triangle(f, at, t);
+                    Triangle &tr = f.triangles[o++];
+                    tr = Triangle{};
+                    for (int i = 0; i < 3; ++i) tr.v[i] = at.first_vertex + tri[i];
+                    tr.object = at.object;
+                    tr.back = k & kBack;
+                    tr.culled = k & kCulled;
+                } else {
+                    const Fan &fan = fan_of[next_clip++];
+                    for (int i = 0; i < fan.count; ++i) f.triangles[o++] = fans[fan.first + size_t(i)];
+                }
+                for (uint64_t i = begin; i < o; ++i) setup_triangle(f, f.triangles[i]);
+                if (flat && o > begin) {
+                    dvec3 color = flat_color(f, at, t, k & kBack, chunk.lighting);
+                    for (uint64_t i = begin; i < o; ++i) f.flat_color[i] = color;
+                }
+            }
+        }
+    });
+    for (const Chunk &c : chunks) {
+        f.stats.triangles_edge_on += c.edge_on;
+        f.stats.triangles_culled += c.culled;
+        f.stats.triangles_outside += c.outside;
+        f.stats.triangles_clipped += c.clipped;
+        f.lighting.evaluations += c.lighting.evaluations;
+        f.lighting.specular += c.lighting.specular;
+    }
+    f.stats.triangles_rasterized += f.triangles.size();
 }
 
 }  // namespace zr

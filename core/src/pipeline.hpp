@@ -2,6 +2,7 @@
 // in one Frame owned by the zr_render call, so calls never share state.
 #pragma once
 
+#include "memory.hpp"
 #include "zraster.h"
 
 #include <glm/glm.hpp>
@@ -74,34 +75,46 @@ struct PointLight {
 std::vector<PointLight> expand_lights(const zr_light *lights, uint64_t n);
 
 // ---- the per-call render state -------------------------------------------
-// A vertex as the rasterizer and the shader see it; near/guard clipping adds more.
+// A vertex as the clipper, the rasterizer and the shader see it; near/guard clipping
+// adds more. Every field is written when the vertex is made (BigVector does not zero).
 struct Vertex {
     dvec4 clip;
     dvec3 world;
-    dvec3 normal;     // world space, unit or zero
-    dvec3 color[2];   // gouraud: lit front [0] and flipped-normal back [1]
-    uint8_t lit = 0;  // bit s set when color[s] is valid
-    uint8_t code = 0;            // outcode of clip
-    bool projected = false;
-    bool representable = false;  // finite and within the fixed-point range once projected
-    int64_t X = 0, Y = 0;  // window position in 1/kSubpixel px, snapped: coverage
-    double x = 0, y = 0;   // the same, unsnapped, in px: the depth plane
-    double inv_w = 1;      // 1/w, perspective-correct weights
-    double depth = 0;      // screen-linear depth, 0 at the far plane, larger = nearer
+    dvec3 normal;          // world space, unit or zero
+    double x, y;           // window position in px, unsnapped: the depth plane
+    double inv_w;          // 1/w, perspective-correct weights
+    double depth;          // screen-linear depth, 0 at the far plane, larger = nearer
+    int32_t X, Y;          // window position in 1/kSubpixel px, snapped: coverage
+    uint8_t code;          // outcode of clip
+    bool representable;    // projected, finite and within the fixed-point range
+};
+
+// Gouraud: the vertex lit with its normal [0] and with the flipped normal [1].
+struct VertexColor {
+    dvec3 side[2];
 };
 
 struct Triangle {
     uint32_t v[3];   // counter-clockwise in window space (y down) after setup
     uint32_t object;
-    uint32_t face;   // index into Frame::flat_color under flat shading
     bool back;       // a drawn back face: lit with its normal flipped
-    bool culled = false;  // debug_faces: a face the cull mode would have removed
-    // Set by setup_triangles: the samples the bounding box covers (k: columns,
+    bool culled;     // debug_faces: a face the cull mode would have removed
+    // Set by setup_triangle: the samples the bounding box covers (k: columns,
     // r: rows; empty when k0 > k1).
-    int32_t k0 = 0, k1 = -1, r0 = 0, r1 = -1;
+    int32_t k0, k1, r0, r1;
     // The depth plane through the unsnapped vertices, q = q0 + dq_dx (x - x0) + dq_dy (y - y0)
     // in px: snapping moves coverage by 1/512 px at most, but never the depth of a surface.
-    double x0 = 0, y0 = 0, q0 = 0, dq_dx = 0, dq_dy = 0;
+    double x0, y0, q0, dq_dx, dq_dy;
+};
+
+// An object inside the view volume: where its vertices start in Frame::vertices and
+// where its triangles start in the sequence of all such objects' triangles.
+struct Placed {
+    uint32_t object;
+    uint32_t first_vertex;
+    uint64_t first_triangle;
+    dmat4 model;
+    dmat3 normal_to_world;
 };
 
 // Counts what the lighting did, per band or for the serial stages.
@@ -116,6 +129,7 @@ struct Band {
     std::vector<double> depth;        // per sample of the band, -inf where nothing was drawn
     std::vector<uint32_t> owner;      // per sample, the nearest triangle
     std::vector<dvec3> pixel_sum;     // per pixel, the sum of its samples' intensities
+    std::vector<dvec3> row_color;     // per sample of the row being shaded
     uint64_t fragments_tested = 0, fragments_passed = 0, samples_shaded = 0;
     LightingCount lighting;
     uint64_t cleared = 0;
@@ -135,11 +149,16 @@ struct Frame {
     int band_rows;    // pixel rows per band
     int threads;      // workers for the bands
     bool depth_test;  // false: a lone convex object, whose visible faces never overlap
+    int simd;         // zr_simd path of the lighting, never ZR_SIMD_AUTO
 
-    std::vector<Vertex> vertices;
-    std::vector<Triangle> triangles;
-    std::vector<dvec3> flat_color;
-    std::vector<std::vector<uint32_t>> bins;  // per band, its triangles in scene order
+    std::vector<Placed> placed;
+    BigVector<Vertex> vertices;
+    BigVector<VertexColor> vertex_color;  // gouraud only, per vertex
+    BigVector<Triangle> triangles;        // in scene order
+    BigVector<dvec3> flat_color;          // flat only, per triangle
+    // Per band, its triangles in scene order: bin[bin_start[b] .. bin_start[b + 1]).
+    std::vector<uint64_t> bin_start;
+    BigVector<uint32_t> bin;
 
     zr_stats stats{};
     LightingCount lighting;  // of the serial stages: flat faces, gouraud vertices
@@ -148,21 +167,22 @@ struct Frame {
 };
 
 // ---- stages, in pipeline order -------------------------------------------
-void check_scene(const zr_scene &s);                       // render.cpp
-// Appends the object's vertices to f.vertices; false when its bounds miss the view volume.
-bool transform_object(Frame &f, uint32_t object, dmat3 &normal_to_world);  // transform.cpp
-void cull_and_clip_object(Frame &f, uint32_t object, uint32_t first_vertex,
-                          const dmat3 &normal_to_world);                   // clip.cpp
-bool project_vertex(const Frame &f, Vertex &v);            // clip.cpp
-unsigned outcode(const dvec4 &c, double guard);            // clip.cpp
-void setup_triangles(Frame &f);                            // raster.cpp: orientation, bounds, bins
-void raster_band(const Frame &f, Band &b, bool keep_depth); // raster.cpp
+void check_scene(const zr_scene &s);               // render.cpp
+// Every object's vertices to world and clip space; objects whose bounds miss the
+// view volume are counted and left out of f.placed.
+void transform_objects(Frame &f);                  // transform.cpp
+// Back faces and the view volume; near/guard clipping; setup of what is left.
+void cull_and_clip(Frame &f);                      // clip.cpp
+bool project_vertex(const Frame &f, Vertex &v);    // clip.cpp
+unsigned outcode(const dvec4 &c, double guard);    // clip.cpp
+bool setup_triangle(const Frame &f, Triangle &tri);  // raster.cpp: orientation, bounds, depth plane
+void bin_triangles(Frame &f);                      // raster.cpp
+void raster_band(const Frame &f, Band &b, bool keep_depth);  // raster.cpp
 void shade_band(const Frame &f, Band &b, const zr_target &target);  // shade.cpp
 void resolve_band(const Frame &f, const Band &b, const zr_target &target);  // shade.cpp
 void clear_band(const Frame &f, const Band &b, const zr_target &target);    // shade.cpp
 
 // Lighting helpers the clipper and the shader share.
 dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 position, dvec3 normal, LightingCount &count);
-dvec3 vertex_color(const Frame &f, const zr_material &m, Vertex &v, bool back, LightingCount &count);
 
 }  // namespace zr

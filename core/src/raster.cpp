@@ -115,41 +115,57 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
 
 }  // namespace
 
-void setup_triangles(Frame &f) {
+bool setup_triangle(const Frame &f, Triangle &tri) {
     const int64_t step = kSubpixel / f.n, offset = step / 2;
-    // Each triangle's orientation and bounds, shared out among the workers ...
-    parallel_for(f.threads, f.triangles.size(), 32768, [&](size_t begin, size_t end) {
-        for (size_t t = begin; t < end; ++t) {
-            Triangle &tri = f.triangles[t];
-            const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
-            int64_t area = (v[1]->X - v[0]->X) * (v[2]->Y - v[0]->Y) - (v[1]->Y - v[0]->Y) * (v[2]->X - v[0]->X);
-            if (area == 0) continue;  // collapsed onto a line by snapping: covers no sample
-            if (area < 0) {
-                std::swap(tri.v[1], tri.v[2]);
-                std::swap(v[1], v[2]);
-                area = -area;
-            }
-            int64_t lo_x = std::min({v[0]->X, v[1]->X, v[2]->X}), hi_x = std::max({v[0]->X, v[1]->X, v[2]->X});
-            int64_t lo_y = std::min({v[0]->Y, v[1]->Y, v[2]->Y}), hi_y = std::max({v[0]->Y, v[1]->Y, v[2]->Y});
-            int64_t k0 = std::max<int64_t>(0, ceil_div(lo_x - offset, step));
-            int64_t k1 = std::min<int64_t>(f.sw - 1, floor_div(hi_x - offset, step));
-            int64_t r0 = std::max<int64_t>(0, ceil_div(lo_y - offset, step));
-            int64_t r1 = std::min<int64_t>(f.sh - 1, floor_div(hi_y - offset, step));
-            if (k0 > k1 || r0 > r1) continue;
-            tri.k0 = int32_t(k0), tri.k1 = int32_t(k1), tri.r0 = int32_t(r0), tri.r1 = int32_t(r1);
-            depth_plane(tri, *v[0], *v[1], *v[2]);
-        }
-    });
-    // ... then into the bands' lists, in scene order.
-    const int64_t band_samples = int64_t(f.band_rows) * f.n;
-    f.bins.assign(size_t((f.height + f.band_rows - 1) / f.band_rows), {});
-    f.stats.triangles_rasterized += f.triangles.size();
-    for (uint32_t t = 0; t < f.triangles.size(); ++t) {
-        const Triangle &tri = f.triangles[t];
-        if (tri.k0 > tri.k1) continue;
-        for (int64_t band = tri.r0 / band_samples; band <= tri.r1 / band_samples; ++band)
-            f.bins[size_t(band)].push_back(t);
+    tri.k0 = 0, tri.k1 = -1, tri.r0 = 0, tri.r1 = -1;
+    const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
+    int64_t area = int64_t(v[1]->X - v[0]->X) * (v[2]->Y - v[0]->Y) - int64_t(v[1]->Y - v[0]->Y) * (v[2]->X - v[0]->X);
+    if (area == 0) return false;  // collapsed onto a line by snapping: covers no sample
+    if (area < 0) {
+        std::swap(tri.v[1], tri.v[2]);
+        std::swap(v[1], v[2]);
     }
+    int64_t lo_x = std::min({v[0]->X, v[1]->X, v[2]->X}), hi_x = std::max({v[0]->X, v[1]->X, v[2]->X});
+    int64_t lo_y = std::min({v[0]->Y, v[1]->Y, v[2]->Y}), hi_y = std::max({v[0]->Y, v[1]->Y, v[2]->Y});
+    int64_t k0 = std::max<int64_t>(0, ceil_div(lo_x - offset, step));
+    int64_t k1 = std::min<int64_t>(f.sw - 1, floor_div(hi_x - offset, step));
+    int64_t r0 = std::max<int64_t>(0, ceil_div(lo_y - offset, step));
+    int64_t r1 = std::min<int64_t>(f.sh - 1, floor_div(hi_y - offset, step));
+    if (k0 > k1 || r0 > r1) return false;
+    tri.k0 = int32_t(k0), tri.k1 = int32_t(k1), tri.r0 = int32_t(r0), tri.r1 = int32_t(r1);
+    depth_plane(tri, *v[0], *v[1], *v[2]);
+    return true;
+}
+
+// Each band's list, in scene order: counted per share of the triangles, then filled.
+void bin_triangles(Frame &f) {
+    const int64_t band_samples = int64_t(f.band_rows) * f.n;
+    const size_t bands = size_t((f.height + f.band_rows - 1) / f.band_rows);
+    const size_t n = f.triangles.size();
+    const size_t shares = std::max<size_t>(1, std::min<size_t>(size_t(f.threads), n / 65536));
+    std::vector<uint64_t> count(shares * bands, 0);  // count[share * bands + band]
+    auto each = [&](auto visit) {
+        parallel_for(int(shares), shares, 1, [&](size_t s0, size_t s1) {
+            for (size_t s = s0; s < s1; ++s)
+                for (size_t t = n * s / shares; t < n * (s + 1) / shares; ++t) {
+                    const Triangle &tri = f.triangles[t];
+                    if (tri.k0 > tri.k1) continue;
+                    for (int64_t band = tri.r0 / band_samples; band <= tri.r1 / band_samples; ++band)
+                        visit(s, size_t(band), uint32_t(t));
+                }
+        });
+    };
+    each([&](size_t s, size_t band, uint32_t) { count[s * bands + band]++; });
+    f.bin_start.assign(bands + 1, 0);
+    std::vector<uint64_t> cursor(shares * bands);
+    uint64_t at = 0;
+    for (size_t band = 0; band < bands; ++band) {
+        f.bin_start[band] = at;
+        for (size_t s = 0; s < shares; ++s) cursor[s * bands + band] = at, at += count[s * bands + band];
+    }
+    f.bin_start[bands] = at;
+    f.bin.resize(at);
+    each([&](size_t s, size_t band, uint32_t t) { f.bin[cursor[s * bands + band]++] = t; });
 }
 
 void raster_band(const Frame &f, Band &b, bool keep_depth) {
@@ -158,10 +174,10 @@ void raster_band(const Frame &f, Band &b, bool keep_depth) {
     else b.depth.clear();
     b.owner.assign(samples, kNoTriangle);
     const int64_t first = int64_t(b.row0) * f.n, last = int64_t(b.row0 + b.rows) * f.n - 1;
-    const std::vector<uint32_t> &bin = f.bins[size_t(b.row0 / f.band_rows)];
-    for (size_t i = 0; i < bin.size(); ++i) {
+    const size_t band = size_t(b.row0 / f.band_rows);
+    for (uint64_t i = f.bin_start[band]; i < f.bin_start[band + 1]; ++i) {
         if (i % 4096 == 4095) check_cancel(f.scene);
-        const uint32_t t = bin[i];
+        const uint32_t t = f.bin[i];
         const Triangle &tri = f.triangles[t];
         raster_rows(f, b, t, std::max<int64_t>(tri.r0, first), std::min<int64_t>(tri.r1, last));
     }

@@ -92,7 +92,7 @@ void check_object(const zr_object &o, uint64_t i) {
 
 // Rasterize, shade and resolve every band; workers take the next band until none is left.
 void run_bands(Frame &f, const zr_target &target) {
-    const int bands = int(f.bins.size());
+    const int bands = int(f.bin_start.size()) - 1;
     const int workers = std::max(1, std::min(f.threads, bands));
     std::vector<Band> band(static_cast<size_t>(workers));  // one set of buffers per worker, reused
     std::atomic<int> next{0};
@@ -103,7 +103,7 @@ void run_bands(Frame &f, const zr_target &target) {
                 b.row0 = i * f.band_rows;
                 b.rows = std::min(f.band_rows, f.height - b.row0);
                 Clock::time_point t0 = Clock::now();
-                if (f.bins[size_t(i)].empty()) {
+                if (f.bin_start[size_t(i)] == f.bin_start[size_t(i) + 1]) {
                     clear_band(f, b, target);
                     b.cleared++;
                     b.seconds_resolve += std::chrono::duration<double>(Clock::now() - t0).count();
@@ -145,6 +145,19 @@ void run_bands(Frame &f, const zr_target &target) {
     }
 }
 
+// The lighting's instruction set: the one asked for, if this CPU has it.
+int simd_path(int32_t wanted) {
+#if defined(__x86_64__)
+    const bool avx512 = __builtin_cpu_supports("avx512f"), avx2 = __builtin_cpu_supports("avx2");
+#else
+    const bool avx512 = false, avx2 = false;
+#endif
+    if (wanted == ZR_SIMD_AUTO) return avx512 ? ZR_SIMD_AVX512 : avx2 ? ZR_SIMD_AVX2 : ZR_SIMD_BASELINE;
+    require(wanted != ZR_SIMD_AVX2 || avx2, "simd: this CPU has no AVX2");
+    require(wanted != ZR_SIMD_AVX512 || avx512, "simd: this CPU has no AVX-512F");
+    return wanted;
+}
+
 }  // namespace
 
 void check_scene(const zr_scene &s) {
@@ -161,6 +174,7 @@ void check_scene(const zr_scene &s) {
     require(finite(s.background, 3) && finite(s.ambient, 3), "background, ambient: must be finite");
     require(s.threads >= 0 && s.threads <= 256, "threads: must be 0 (one per core) .. 256");
     require(s.debug_faces == 0 || s.debug_faces == 1, "debug_faces: must be 0 or 1");
+    require(s.simd >= ZR_SIMD_AUTO && s.simd <= ZR_SIMD_AVX512, "simd: unknown value " + std::to_string(s.simd));
     check_camera(s.camera);
     require(s.n_lights == 0 || s.lights, "lights: NULL");
     require(s.n_objects == 0 || s.objects, "objects: NULL");
@@ -194,45 +208,24 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
                          !scene->debug_faces);
         f.threads = scene->threads > 0 ? scene->threads
                                        : int(std::max(1u, std::min(64u, std::thread::hardware_concurrency())));
+        f.simd = zr::simd_path(scene->simd);
+        f.stats.simd = uint64_t(f.simd);
         f.camera = zr::make_camera(scene->camera, f.width, f.height);
         f.lights = zr::expand_lights(scene->lights, scene->n_lights);
         f.ambient = zr::dvec3(scene->ambient[0], scene->ambient[1], scene->ambient[2]);
         f.background = zr::dvec3(scene->background[0], scene->background[1], scene->background[2]);
         f.stats.lights_expanded = f.lights.size();
 
-        uint64_t positions = 0, triangles = 0;
-        for (uint64_t i = 0; i < scene->n_objects; ++i) {
-            positions += scene->objects[i].n_positions;
-            triangles += scene->objects[i].n_triangles;
-        }
-        f.vertices.reserve(positions);  // once: growing it per object would copy it per object
-        f.triangles.reserve(triangles);
-        double setup = 0, cull = 0;
-        for (uint64_t i = 0; i < scene->n_objects; ++i) {
-            zr::check_cancel(*scene);
-            const zr_object &o = scene->objects[i];
-            f.stats.triangles_in += o.n_triangles;
-            uint32_t first = uint32_t(f.vertices.size());
-            zr::dmat3 normal_to_world;
-            bool visible = zr::transform_object(f, uint32_t(i), normal_to_world);
-            setup += zr::seconds_since(clock);
-            if (!visible) {
-                f.stats.objects_outside++;
-                f.stats.triangles_outside += o.n_triangles;
-                continue;
-            }
-            zr::cull_and_clip_object(f, uint32_t(i), first, normal_to_world);
-            cull += zr::seconds_since(clock);
-        }
-        f.stats.seconds_setup = setup;
-        f.stats.seconds_cull_clip = cull;
+        zr::transform_objects(f);
+        f.stats.seconds_setup = zr::seconds_since(clock);
+        zr::cull_and_clip(f);
+        zr::bin_triangles(f);
+        f.stats.seconds_cull_clip = zr::seconds_since(clock);
         f.stats.lighting_evaluations = f.lighting.evaluations;
         f.stats.specular_evaluations = f.lighting.specular;
-        zr::setup_triangles(f);
-        f.stats.seconds_cull_clip += zr::seconds_since(clock);
         zr::run_bands(f, *target);
-        f.stats.depth_buffer = f.depth_test && f.stats.bands_cleared < f.bins.size() ? 1 : 0;
-        f.stats.sample_buffer = f.n > 1 && f.stats.bands_cleared < f.bins.size() ? 1 : 0;
+        f.stats.depth_buffer = f.depth_test && f.stats.bands_cleared + 1 < f.bin_start.size() ? 1 : 0;
+        f.stats.sample_buffer = f.n > 1 && f.stats.bands_cleared + 1 < f.bin_start.size() ? 1 : 0;
         if (stats) *stats = f.stats;
     });
 }

@@ -4,6 +4,7 @@
 #include "pipeline.hpp"
 
 #include <algorithm>
+#include <cstdint>
 #include <cmath>
 #include <limits>
 
@@ -80,15 +81,6 @@ dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 P, dvec3 N, Lightin
     return I;
 }
 
-dvec3 vertex_color(const Frame &f, const zr_material &m, Vertex &v, bool back, LightingCount &count) {
-    int side = back ? 1 : 0;
-    if (!(v.lit & (1u << side))) {
-        v.color[side] = illuminate(f, m, v.world, back ? -v.normal : v.normal, count);
-        v.lit |= uint8_t(1u << side);
-    }
-    return v.color[side];
-}
-
 namespace {
 
 // Perspective-correct weights of the owner triangle at sample (k, r).
@@ -114,12 +106,13 @@ dvec3 shade_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, LightingCou
         double shade = 0.35 + 0.65 * std::fabs(glm::dot(n, to_eye));
         return shade * (tri.culled ? dvec3(0.9, 0.15, 0.1) : dvec3(0.15, 0.8, 0.25));
     }
-    if (f.scene.shading == ZR_SHADE_FLAT) return f.flat_color[tri.face];
+    if (f.scene.shading == ZR_SHADE_FLAT) return f.flat_color[t];
     double w[3];
     sample_weights(f, v, k, r, w);
     if (f.scene.shading == ZR_SHADE_GOURAUD) {
         int side = tri.back ? 1 : 0;
-        return w[0] * v[0]->color[side] + w[1] * v[1]->color[side] + w[2] * v[2]->color[side];
+        return w[0] * f.vertex_color[tri.v[0]].side[side] + w[1] * f.vertex_color[tri.v[1]].side[side] +
+               w[2] * f.vertex_color[tri.v[2]].side[side];
     }
     dvec3 P = w[0] * v[0]->world + w[1] * v[1]->world + w[2] * v[2]->world;
     dvec3 N = safe_normalize(w[0] * v[0]->normal + w[1] * v[1]->normal + w[2] * v[2]->normal);
@@ -150,25 +143,214 @@ void store_pixel(const Frame &f, const zr_target &target, size_t p, const dvec3 
 
 }  // namespace
 
+namespace {
+
+#define ZR_INLINE inline __attribute__((always_inline))
+
+constexpr int kLanes = 64;  // samples lit together: the lighting loops run across them
+
+// Phong-shaded samples of one object, as structure of arrays so that the lighting
+// loops compile to vector instructions; lane i ends up as intensity (r, g, b)[i].
+struct Lanes {
+    int n = 0;
+    int32_t k[kLanes];  // the sample's column
+    double px[kLanes], py[kLanes], pz[kLanes];  // world position
+    double nx[kLanes], ny[kLanes], nz[kLanes];  // interpolated normal, flipped on a back face
+    double r[kLanes], g[kLanes], b[kLanes];
+};
+
+// safe_normalize of every lane: the usual lengths together, the rest one by one.
+ZR_INLINE void normalize_lanes(int n, double *x, double *y, double *z) {
+    int rare = 0;
+    for (int i = 0; i < n; ++i) {  // no && here: a branch would keep the loop scalar
+        double length2 = x[i] * x[i] + y[i] * y[i] + z[i] * z[i];
+        bool usual = (length2 > 1e-280) & (length2 < 1e280);
+        double inverse = 1.0 / std::sqrt(length2);  // for every lane, and then chosen
+        double scale = usual ? inverse : 1.0;
+        x[i] *= scale, y[i] *= scale, z[i] *= scale;
+        rare += !usual;
+    }
+    if (!rare) return;
+    for (int i = 0; i < n; ++i) {
+        double length2 = x[i] * x[i] + y[i] * y[i] + z[i] * z[i];
+        if (length2 > 1e-280 && length2 < 1e280) continue;
+        dvec3 v = safe_normalize(dvec3(x[i], y[i], z[i]));
+        x[i] = v.x, y[i] = v.y, z[i] = v.z;
+    }
+}
+
+// x^ns per lane, as specular_power.
+ZR_INLINE void power_lanes(int n, double *x, double ns) {
+    if (ns <= 4096 && ns == std::floor(ns)) {
+        double result[kLanes], base[kLanes];
+        for (int i = 0; i < n; ++i) result[i] = 1, base[i] = x[i];
+        for (unsigned e = unsigned(ns); e; e >>= 1) {
+            if (e & 1)
+                for (int i = 0; i < n; ++i) result[i] *= base[i];
+            for (int i = 0; i < n; ++i) base[i] *= base[i];
+        }
+        const double at_zero = ns == 0 ? 1.0 : 0.0;
+        for (int i = 0; i < n; ++i) x[i] = x[i] > 0 ? result[i] : at_zero;
+        return;
+    }
+    for (int i = 0; i < n; ++i) x[i] = specular_power(x[i], ns);
+}
+
+// illuminate() across the lanes, the same operations in the same order per lane.
+ZR_INLINE void light_lanes_body(const Frame &f, const zr_material &m, Lanes &s, LightingCount &count) {
+    const int n = s.n;
+    const bool blinn = f.scene.specular == ZR_SPEC_BLINN;
+    const double C[3] = {m.color[0], m.color[1], m.color[2]};
+    const double kdC[3] = {m.kd * C[0], m.kd * C[1], m.kd * C[2]};
+    double vx[kLanes], vy[kLanes], vz[kLanes], lx[kLanes], ly[kLanes], lz[kLanes], ndl[kLanes], x[kLanes];
+    normalize_lanes(n, s.nx, s.ny, s.nz);
+    if (f.camera.ortho) {
+        for (int i = 0; i < n; ++i) vx[i] = f.camera.to_eye.x, vy[i] = f.camera.to_eye.y, vz[i] = f.camera.to_eye.z;
+    } else {
+        for (int i = 0; i < n; ++i)
+            vx[i] = f.camera.eye.x - s.px[i], vy[i] = f.camera.eye.y - s.py[i], vz[i] = f.camera.eye.z - s.pz[i];
+        normalize_lanes(n, vx, vy, vz);
+    }
+    const double ambient[3] = {m.ka * f.ambient.r * C[0], m.ka * f.ambient.g * C[1], m.ka * f.ambient.b * C[2]};
+    for (int i = 0; i < n; ++i) s.r[i] = ambient[0], s.g[i] = ambient[1], s.b[i] = ambient[2];
+    count.evaluations += uint64_t(n);
+    for (const PointLight &light : f.lights) {
+        if (light.directional) {
+            for (int i = 0; i < n; ++i) lx[i] = light.to_light.x, ly[i] = light.to_light.y, lz[i] = light.to_light.z;
+        } else {
+            for (int i = 0; i < n; ++i)
+                lx[i] = light.position.x - s.px[i], ly[i] = light.position.y - s.py[i], lz[i] = light.position.z - s.pz[i];
+            normalize_lanes(n, lx, ly, lz);
+        }
+        for (int i = 0; i < n; ++i) ndl[i] = s.nx[i] * lx[i] + s.ny[i] * ly[i] + s.nz[i] * lz[i];
+        const double I[3] = {light.intensity.r, light.intensity.g, light.intensity.b};
+        if (!(m.ks > 0)) {
+            for (int i = 0; i < n; ++i) {
+                bool lit = ndl[i] > 0;  // unlit side, zero normal, or light at the point
+                s.r[i] = lit ? s.r[i] + I[0] * (kdC[0] * ndl[i]) : s.r[i];
+                s.g[i] = lit ? s.g[i] + I[1] * (kdC[1] * ndl[i]) : s.g[i];
+                s.b[i] = lit ? s.b[i] + I[2] * (kdC[2] * ndl[i]) : s.b[i];
+            }
+            continue;
+        }
+        if (blinn) {  // the halfway vector
+            double hx[kLanes], hy[kLanes], hz[kLanes];
+            for (int i = 0; i < n; ++i) hx[i] = lx[i] + vx[i], hy[i] = ly[i] + vy[i], hz[i] = lz[i] + vz[i];
+            normalize_lanes(n, hx, hy, hz);
+            for (int i = 0; i < n; ++i) x[i] = s.nx[i] * hx[i] + s.ny[i] * hy[i] + s.nz[i] * hz[i];
+        } else {  // the mirror direction
+            for (int i = 0; i < n; ++i) {
+                double t = 2 * ndl[i];
+                double rx = t * s.nx[i] - lx[i], ry = t * s.ny[i] - ly[i], rz = t * s.nz[i] - lz[i];
+                x[i] = rx * vx[i] + ry * vy[i] + rz * vz[i];
+            }
+        }
+        power_lanes(n, x, m.ns);
+        uint64_t lit_lanes = 0;
+        for (int i = 0; i < n; ++i) {
+            bool lit = ndl[i] > 0;
+            lit_lanes += lit;
+            double spec = m.ks * x[i];
+            s.r[i] = lit ? s.r[i] + I[0] * (kdC[0] * ndl[i] + spec) : s.r[i];
+            s.g[i] = lit ? s.g[i] + I[1] * (kdC[1] * ndl[i] + spec) : s.g[i];
+            s.b[i] = lit ? s.b[i] + I[2] * (kdC[2] * ndl[i] + spec) : s.b[i];
+        }
+        count.specular += lit_lanes;
+    }
+}
+
+// One copy per instruction set, picked per render (zr_scene.simd). No FMA anywhere
+// (-ffp-contract=off), and IEEE add, multiply, divide and sqrt are exact per lane, so
+// every copy gives the same bits.
+void light_lanes_baseline(const Frame &f, const zr_material &m, Lanes &s, LightingCount &count) {
+    light_lanes_body(f, m, s, count);
+}
+#if defined(__x86_64__)
+__attribute__((target("avx2"))) void light_lanes_avx2(const Frame &f, const zr_material &m, Lanes &s,
+                                                       LightingCount &count) {
+    light_lanes_body(f, m, s, count);
+}
+__attribute__((target("avx512f"))) void light_lanes_avx512(const Frame &f, const zr_material &m, Lanes &s,
+                                                           LightingCount &count) {
+    light_lanes_body(f, m, s, count);
+}
+#endif
+
+void light_lanes(const Frame &f, const zr_material &m, Lanes &s, LightingCount &count) {
+#if defined(__x86_64__)
+    if (f.simd == ZR_SIMD_AVX512) return light_lanes_avx512(f, m, s, count);
+    if (f.simd == ZR_SIMD_AVX2) return light_lanes_avx2(f, m, s, count);
+#endif
+    light_lanes_baseline(f, m, s, count);
+}
+
+// The world position and the normal of triangle t at sample (k, r), into lane s.n.
+void gather_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, Lanes &s) {
+    const Triangle &tri = f.triangles[t];
+    const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
+    double w[3];
+    sample_weights(f, v, k, r, w);
+    dvec3 P = w[0] * v[0]->world + w[1] * v[1]->world + w[2] * v[2]->world;
+    dvec3 N = w[0] * v[0]->normal + w[1] * v[1]->normal + w[2] * v[2]->normal;
+    if (tri.back) N = -N;  // exact: normalizing commutes with the sign
+    const int i = s.n++;
+    s.k[i] = int32_t(k);
+    s.px[i] = P.x, s.py[i] = P.y, s.pz[i] = P.z;
+    s.nx[i] = N.x, s.ny[i] = N.y, s.nz[i] = N.z;
+}
+
+void flush_lanes(const Frame &f, uint32_t object, Lanes &s, dvec3 *row, LightingCount &count) {
+    if (s.n == 0) return;
+    light_lanes(f, f.scene.objects[object].material, s, count);
+    for (int i = 0; i < s.n; ++i) row[s.k[i]] = dvec3(s.r[i], s.g[i], s.b[i]);
+    s.n = 0;
+}
+
+// One row of samples into `row`: the background where no triangle is, else its
+// shading; Phong samples are lit in lanes, one object at a time.
+void shade_row(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 *row) {
+    const bool lanes = f.scene.shading == ZR_SHADE_PHONG && !f.scene.debug_faces;
+    Lanes s;
+    uint32_t object = kNoTriangle;
+    for (int64_t k = 0; k < f.sw; ++k) {
+        uint32_t t = owner[k];
+        if (t == kNoTriangle) {
+            row[k] = f.background;
+            continue;
+        }
+        b.samples_shaded++;
+        if (!lanes) {
+            row[k] = shade_sample(f, t, k, r, b.lighting);
+            continue;
+        }
+        if (f.triangles[t].object != object || s.n == kLanes) {
+            flush_lanes(f, object, s, row, b.lighting);
+            object = f.triangles[t].object;
+        }
+        gather_sample(f, t, k, r, s);
+    }
+    flush_lanes(f, object, s, row, b.lighting);
+}
+
+}  // namespace
+
 // Deferred: only the sample's nearest triangle is lit, once, whatever the overdraw.
 // With one sample per pixel the sample is the pixel: stored at once, no sum is kept.
 void shade_band(const Frame &f, Band &b, const zr_target &target) {
     const bool direct = f.n == 1;
     if (direct) b.pixel_sum.clear();
     else b.pixel_sum.assign(size_t(b.rows) * size_t(f.width), dvec3(0));
+    b.row_color.resize(size_t(f.sw));
     const int64_t first = int64_t(b.row0) * f.n;
-    for (int64_t r = 0; r < int64_t(b.rows) * f.n; ++r)
+    for (int64_t r = 0; r < int64_t(b.rows) * f.n; ++r) {
+        shade_row(f, b, first + r, &b.owner[size_t(r) * size_t(f.sw)], b.row_color.data());
+        size_t pixel_row = size_t(r / f.n) * size_t(f.width);
         for (int64_t k = 0; k < f.sw; ++k) {
-            uint32_t t = b.owner[size_t(r) * size_t(f.sw) + size_t(k)];
-            dvec3 c = f.background;
-            if (t != kNoTriangle) {
-                c = shade_sample(f, t, k, first + r, b.lighting);
-                b.samples_shaded++;
-            }
-            size_t pixel = size_t(r / f.n) * size_t(f.width) + size_t(k / f.n);
-            if (direct) store_pixel(f, target, size_t(b.row0) * size_t(f.width) + pixel, c);
-            else b.pixel_sum[pixel] += c;
+            size_t pixel = pixel_row + size_t(k / f.n);
+            if (direct) store_pixel(f, target, size_t(b.row0) * size_t(f.width) + pixel, b.row_color[size_t(k)]);
+            else b.pixel_sum[pixel] += b.row_color[size_t(k)];
         }
+    }
 }
 
 namespace {

@@ -60,8 +60,14 @@ dmat3 normal_matrix(const dmat4 &model) {
 
 namespace {
 
-// A plane of the view volume that all eight corners of the bounds lie beyond.
-bool bounds_outside(const dmat4 &to_clip, dvec3 lo, dvec3 hi) {
+// A plane of the view volume that all eight corners of the object's bounds lie beyond.
+bool bounds_outside(const dmat4 &to_clip, const zr_object &o) {
+    dvec3 lo(o.positions[0], o.positions[1], o.positions[2]), hi = lo;
+    for (uint64_t i = 1; i < o.n_positions; ++i) {
+        dvec3 p(o.positions[3 * i], o.positions[3 * i + 1], o.positions[3 * i + 2]);
+        lo = glm::min(lo, p);
+        hi = glm::max(hi, p);
+    }
     unsigned all = 0x3f;
     for (int i = 0; i < 8; ++i) {
         dvec3 p((i & 1) ? hi.x : lo.x, (i & 2) ? hi.y : lo.y, (i & 4) ? hi.z : lo.z);
@@ -73,58 +79,74 @@ bool bounds_outside(const dmat4 &to_clip, dvec3 lo, dvec3 hi) {
     return all != 0;
 }
 
-// Area-weighted vertex normals: the sum of the adjacent faces' cross products.
-std::vector<dvec3> face_weighted_normals(const zr_object &o) {
-    std::vector<dvec3> n(o.n_positions, dvec3(0));
+// Area-weighted vertex normals, the sum of the adjacent faces' cross products, into
+// v[i].normal. Each worker owns a range of vertices and scans every face, so each sum
+// is taken in face order: the same bits for any number of workers.
+void face_weighted_normals(const Frame &f, const zr_object &o, Vertex *v) {
     const double *p = o.positions;
-    for (uint64_t t = 0; t < o.n_triangles; ++t) {
-        const uint32_t *tri = o.triangles + 3 * t;
-        dvec3 a(p[3 * tri[0]], p[3 * tri[0] + 1], p[3 * tri[0] + 2]);
-        dvec3 b(p[3 * tri[1]], p[3 * tri[1] + 1], p[3 * tri[1] + 2]);
-        dvec3 c(p[3 * tri[2]], p[3 * tri[2] + 1], p[3 * tri[2] + 2]);
-        dvec3 face = glm::cross(b - a, c - a);
-        for (int k = 0; k < 3; ++k) n[tri[k]] += face;
-    }
-    return n;
+    parallel_for(f.threads, o.n_positions, 65536, [&](size_t begin, size_t end) {
+        for (size_t i = begin; i < end; ++i) v[i].normal = dvec3(0);
+        for (uint64_t t = 0; t < o.n_triangles; ++t) {
+            const uint32_t *tri = o.triangles + 3 * t;
+            bool mine[3];
+            for (int k = 0; k < 3; ++k) mine[k] = tri[k] >= begin && tri[k] < end;
+            if (!(mine[0] | mine[1] | mine[2])) continue;
+            dvec3 a(p[3 * tri[0]], p[3 * tri[0] + 1], p[3 * tri[0] + 2]);
+            dvec3 b(p[3 * tri[1]], p[3 * tri[1] + 1], p[3 * tri[1] + 2]);
+            dvec3 c(p[3 * tri[2]], p[3 * tri[2] + 1], p[3 * tri[2] + 2]);
+            dvec3 face = glm::cross(b - a, c - a);
+            for (int k = 0; k < 3; ++k)
+                if (mine[k]) v[tri[k]].normal += face;
+        }
+    });
+}
+
+void transform_vertex(const Frame &f, const Placed &at, const zr_object &o, size_t i, Vertex &v) {
+    dvec3 p(o.positions[3 * i], o.positions[3 * i + 1], o.positions[3 * i + 2]);
+    v.world = dvec3(at.model * dvec4(p, 1));
+    v.clip = f.camera.view_proj * dvec4(v.world, 1);
+    dvec3 n = o.normals ? dvec3(o.normals[3 * i], o.normals[3 * i + 1], o.normals[3 * i + 2]) : v.normal;
+    v.normal = safe_normalize(at.normal_to_world * n);
+    v.code = uint8_t(outcode(v.clip, f.guard));
+    v.x = v.y = v.inv_w = v.depth = 0;
+    v.X = v.Y = 0;
+    v.representable = false;
+    if (!(v.code & (kNear | kGuard))) project_vertex(f, v);  // only these are ever projected
 }
 
 }  // namespace
 
-bool transform_object(Frame &f, uint32_t index, dmat3 &normal_to_world) {
-    const zr_object &o = f.scene.objects[index];
-    dmat4 model = model_matrix(o.matrix);
-    normal_to_world = normal_matrix(model);
-    dmat4 to_clip = f.camera.view_proj * model;
-    if (o.n_positions == 0) return false;
-
-    dvec3 lo(o.positions[0], o.positions[1], o.positions[2]), hi = lo;
-    for (uint64_t i = 1; i < o.n_positions; ++i) {
-        dvec3 p(o.positions[3 * i], o.positions[3 * i + 1], o.positions[3 * i + 2]);
-        lo = glm::min(lo, p);
-        hi = glm::max(hi, p);
+void transform_objects(Frame &f) {
+    uint64_t vertices = 0, triangles = 0;
+    for (uint64_t i = 0; i < f.scene.n_objects; ++i) {
+        const zr_object &o = f.scene.objects[i];
+        f.stats.triangles_in += o.n_triangles;
+        dmat4 model = model_matrix(o.matrix);
+        dmat3 normal_to_world = normal_matrix(model);
+        if (o.n_positions == 0 || bounds_outside(f.camera.view_proj * model, o)) {
+            f.stats.objects_outside++;
+            f.stats.triangles_outside += o.n_triangles;
+            continue;
+        }
+        f.placed.push_back({uint32_t(i), uint32_t(vertices), triangles, model, normal_to_world});
+        vertices += o.n_positions;
+        triangles += o.n_triangles;
     }
-    if (bounds_outside(to_clip, lo, hi)) return false;
-
-    std::vector<dvec3> derived;
-    if (!o.normals) derived = face_weighted_normals(o);
-    const dmat4 &view_proj = f.camera.view_proj;
-    const size_t first = f.vertices.size();
-    f.vertices.resize(first + o.n_positions);
-    // Vertices are independent: the workers share them out, and each inside the near
-    // plane and the guard band is projected here once.
-    parallel_for(f.threads, o.n_positions, 16384, [&](size_t begin, size_t end) {
+    f.vertices.resize(vertices);
+    for (const Placed &at : f.placed) {
+        const zr_object &o = f.scene.objects[at.object];
+        if (!o.normals) face_weighted_normals(f, o, f.vertices.data() + at.first_vertex);
+    }
+    // Vertices are independent: the workers share them out across objects.
+    parallel_for(f.threads, f.vertices.size(), 16384, [&](size_t begin, size_t end) {
+        check_cancel(f.scene);
+        auto at = std::upper_bound(f.placed.begin(), f.placed.end(), begin,
+                                   [](size_t i, const Placed &p) { return i < p.first_vertex; }) - 1;
         for (size_t i = begin; i < end; ++i) {
-            Vertex &v = f.vertices[first + i];
-            dvec3 p(o.positions[3 * i], o.positions[3 * i + 1], o.positions[3 * i + 2]);
-            v.world = dvec3(model * dvec4(p, 1));
-            v.clip = view_proj * dvec4(v.world, 1);
-            dvec3 n = o.normals ? dvec3(o.normals[3 * i], o.normals[3 * i + 1], o.normals[3 * i + 2]) : derived[i];
-            v.normal = safe_normalize(normal_to_world * n);
-            v.code = uint8_t(outcode(v.clip, f.guard));
-            if (!(v.code & (kNear | kGuard))) project_vertex(f, v);
+            while (at + 1 != f.placed.end() && i >= (at + 1)->first_vertex) ++at;
+            transform_vertex(f, *at, f.scene.objects[at->object], i - at->first_vertex, f.vertices[i]);
         }
     });
-    return true;
 }
 
 }  // namespace zr

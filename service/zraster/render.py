@@ -16,6 +16,8 @@ _SHADING = {"phong": 0, "gouraud": 1, "flat": 2}
 _SPECULAR = {"blinn": 0, "phong": 1}
 _ENCODING = {"linear": 0, "srgb": 1}
 _DEPTH = {"plane": 0, "incremental": 1}
+SIMD = {"auto": 0, "baseline": 1, "avx2": 2, "avx512": 3}
+_SIMD_NAME = {v: k for k, v in SIMD.items()}
 
 
 @dataclass(frozen=True)
@@ -38,6 +40,7 @@ class Stats:
     bands_cleared: int
     depth_buffer: int
     sample_buffer: int
+    simd: str  # the lighting's instruction set: "baseline", "avx2" or "avx512"
     seconds_setup: float
     seconds_cull_clip: float
     seconds_raster: float
@@ -71,7 +74,8 @@ class RenderResult:
     stats: Stats
 
 
-def _pack(scene: Scene, keep: list, threads: int, cancel: Cancel | None, debug_faces: bool = False):
+def _pack(scene: Scene, keep: list, threads: int, cancel: Cancel | None, debug_faces: bool = False,
+          simd: str = "auto"):
     """The zr_scene for a Scene; keep holds every buffer the structs point into."""
     ffi = _core.ffi
     s = ffi.new("zr_scene *")
@@ -115,24 +119,28 @@ def _pack(scene: Scene, keep: list, threads: int, cancel: Cancel | None, debug_f
     s.threads = threads
     s.cancel = _core.ffi.NULL if cancel is None else cancel._flag
     s.debug_faces = int(debug_faces)
+    s.simd = SIMD[simd]
     return s
 
 
 def render_result(scene, *, linear: bool = False, depth: bool = False, threads: int = 0,
-                  cancel: Cancel | None = None, debug_faces: bool = False) -> RenderResult:
+                  cancel: Cancel | None = None, debug_faces: bool = False, simd: str = "auto") -> RenderResult:
     """Render and return the image, optionally the linear float image and the depth, and the stats.
 
     threads: the core's workers for this render, 0 for one per core; the image does not
     depend on it. debug_faces: draw every face, green where the cull mode keeps it, red
-    where it would be culled. The GIL is released while the core runs, so Python threads render in
+    where it would be culled. simd: the lighting's instruction set, "auto" for the widest
+    this CPU has, or "baseline", "avx2", "avx512"; every one gives the same bits. The GIL is released while the core runs, so Python threads render in
     parallel too.
     """
     if isinstance(threads, bool) or not isinstance(threads, int) or not 0 <= threads <= 256:
         raise ValueError(f"threads: expected an integer 0 .. 256, got {threads!r}")
+    if simd not in SIMD:
+        raise ValueError(f"simd: expected one of {', '.join(SIMD)}, got {simd!r}")
     scene = load(scene)
     ffi, lib = _core.ffi, _core.lib
     keep: list = []
-    packed = _pack(scene, keep, threads, cancel, debug_faces)
+    packed = _pack(scene, keep, threads, cancel, debug_faces, simd)
     image = np.empty((scene.height, scene.width, 3), dtype=np.uint8)
     hdr = np.empty((scene.height, scene.width, 3), dtype=np.float32) if linear else None
     z = np.empty((scene.height, scene.width)) if depth else None
@@ -149,7 +157,8 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
         _core.check(status, err)
     except ValueError as e:  # a rule only the core can check, e.g. numerically parallel up
         raise SceneError(str(e)) from None
-    return RenderResult(image, hdr, z, Stats(**{f.name: getattr(stats, f.name) for f in fields(Stats)}))
+    counts = {f.name: getattr(stats, f.name) for f in fields(Stats) if f.name != "simd"}
+    return RenderResult(image, hdr, z, Stats(**counts, simd=_SIMD_NAME[stats.simd]))
 
 
 def render(scene, *, threads: int = 0, cancel: Cancel | None = None) -> np.ndarray:

@@ -121,6 +121,9 @@ typedef struct zr_object {
                                   a scene with culling on, it needs no depth buffer */
 } zr_object;
 
+/* Opaque: see zr_workspace_new. */
+typedef struct zr_workspace zr_workspace;
+
 typedef struct zr_scene {
     int32_t width, height;  /* 1 .. ZR_MAX_IMAGE_SIDE */
     double background[3];
@@ -143,6 +146,7 @@ typedef struct zr_scene {
                             it would be culled, shaded by |N.V|; 0: the normal image */
     int32_t simd;       /* zr_simd: the vector instructions the lighting may use; the image
                            is the same bits on every path */
+    zr_workspace *workspace; /* or NULL: memory kept from earlier renders (zr_workspace_new) */
 } zr_scene;
 
 /* What one render did: counts per pipeline stage and seconds per stage. */
@@ -188,6 +192,14 @@ typedef struct zr_target {
 /* Render a scene. stats may be NULL. On failure the outputs are unspecified. */
 int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_stats *stats, zr_error *err);
 
+/* A workspace keeps a render's big arrays (vertices, triangles, bins) for the next
+ * render given it (zr_scene.workspace), so a warm render does not wait for the kernel
+ * to hand out and zero fresh pages. Between renders it keeps at most max_bytes; a
+ * render that needed more frees the excess as it ends. One render at a time: a
+ * render given a workspace another render is using fails with ZR_INVALID. The caller
+ * owns it: zr_workspace_free(NULL) does nothing. */
+int32_t zr_workspace_new(uint64_t max_bytes, zr_workspace **out, zr_error *err);
+void zr_workspace_free(zr_workspace *workspace);
 /* The built-in primitives, in object space, counter-clockwise from outside. */
 typedef enum zr_primitive {
     ZR_CUBE = 0,    /* p[0] = edge length, centered on the origin */

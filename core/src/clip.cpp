@@ -236,6 +236,13 @@ void light_vertices(Frame &f, const std::vector<uint8_t> &sides) {
 
 }  // namespace
 
+// llround without the library call; |x| < 2^31 here, so x - t is exact.
+int32_t round_half_away(double x) {
+    int64_t t = int64_t(x);  // toward zero
+    double rest = x - double(t);
+    return int32_t(t + (rest >= 0.5) - (rest <= -0.5));
+}
+
 bool project_vertex(const Frame &f, Vertex &v) {
     v.inv_w = 1.0 / v.clip.w;
     double half_w = f.width * 0.5 * kSubpixel, half_h = f.height * 0.5 * kSubpixel;
@@ -252,8 +259,8 @@ bool project_vertex(const Frame &f, Vertex &v) {
     const double limit = 1.5 * kGuardPixels * kSubpixel;  // keeps edge functions below 2^63
     v.representable = std::fabs(x) <= limit && std::fabs(y) <= limit && std::isfinite(v.depth) &&
                       std::isfinite(v.inv_w) && v.inv_w > 0;
-    v.X = v.representable ? int32_t(std::llround(x)) : 0;  // |x| < 2^31 by the limit
-    v.Y = v.representable ? int32_t(std::llround(y)) : 0;
+    v.X = v.representable ? round_half_away(x) : 0;
+    v.Y = v.representable ? round_half_away(y) : 0;
     v.x = x / kSubpixel, v.y = y / kSubpixel;
     return v.representable;
 }
@@ -265,7 +272,8 @@ void cull_and_clip(Frame &f) {
     const uint64_t n_chunks = std::max<uint64_t>(1, std::min<uint64_t>(uint64_t(f.threads) * 4, total / 16384));
     std::vector<Chunk> chunks(n_chunks);
     for (uint64_t c = 0; c < n_chunks; ++c) chunks[c].begin = total * c / n_chunks, chunks[c].end = total * (c + 1) / n_chunks;
-    BigVector<uint8_t> kind(total);
+    BigVector<uint8_t> &kind = f.kind;
+    kind.resize(total);
     const bool gouraud = f.scene.shading == ZR_SHADE_GOURAUD, flat = f.scene.shading == ZR_SHADE_FLAT;
     std::vector<uint8_t> sides(gouraud ? f.vertices.size() : 0);
     std::vector<std::vector<uint64_t>> to_clip(n_chunks);

@@ -136,7 +136,27 @@ struct Band {
     double seconds_raster = 0, seconds_shade = 0, seconds_resolve = 0;
 };
 
-struct Frame {
+// The big arrays of a render, lent by the zr_workspace when there is one.
+struct Arrays {
+    BigVector<Vertex> vertices;
+    BigVector<VertexColor> vertex_color;  // gouraud only, per vertex
+    BigVector<uint8_t> kind;              // per triangle of the placed objects: clip.cpp's decision
+    BigVector<Triangle> triangles;        // in scene order
+    BigVector<dvec3> flat_color;          // flat only, per triangle
+    BigVector<uint32_t> bin;              // every band's triangles, one band after the other
+
+    void swap(Arrays &o) {
+        vertices.swap(o.vertices), vertex_color.swap(o.vertex_color), kind.swap(o.kind);
+        triangles.swap(o.triangles), flat_color.swap(o.flat_color), bin.swap(o.bin);
+    }
+    size_t capacity_bytes() const {
+        return vertices.capacity() * sizeof(Vertex) + vertex_color.capacity() * sizeof(VertexColor) +
+               kind.capacity() + triangles.capacity() * sizeof(Triangle) +
+               flat_color.capacity() * sizeof(dvec3) + bin.capacity() * sizeof(uint32_t);
+    }
+};
+
+struct Frame : Arrays {
     const zr_scene &scene;
     Camera camera;
     std::vector<PointLight> lights;
@@ -152,13 +172,8 @@ struct Frame {
     int simd;         // zr_simd path of the lighting, never ZR_SIMD_AUTO
 
     std::vector<Placed> placed;
-    BigVector<Vertex> vertices;
-    BigVector<VertexColor> vertex_color;  // gouraud only, per vertex
-    BigVector<Triangle> triangles;        // in scene order
-    BigVector<dvec3> flat_color;          // flat only, per triangle
     // Per band, its triangles in scene order: bin[bin_start[b] .. bin_start[b + 1]).
     std::vector<uint64_t> bin_start;
-    BigVector<uint32_t> bin;
 
     zr_stats stats{};
     LightingCount lighting;  // of the serial stages: flat faces, gouraud vertices

@@ -11,8 +11,9 @@ namespace zr {
 
 namespace {
 
-int64_t floor_div(int64_t a, int64_t b) { return a / b - ((a % b != 0) && ((a < 0) != (b < 0))); }
-int64_t ceil_div(int64_t a, int64_t b) { return -floor_div(-a, b); }
+// Sample steps are powers of two (256 / n subpixels): an arithmetic shift is floor division.
+int64_t floor_shift(int64_t a, int shift) { return a >> shift; }
+int64_t ceil_shift(int64_t a, int shift) { return -((-a) >> shift); }
 
 // Edge a->b of a triangle wound so that its interior has E > 0 (window y down):
 // E(p) = dx*(p.y - a.y) - dy*(p.x - a.x).
@@ -116,7 +117,7 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
 }  // namespace
 
 bool setup_triangle(const Frame &f, Triangle &tri) {
-    const int64_t step = kSubpixel / f.n, offset = step / 2;
+    const int64_t offset = kSubpixel / f.n / 2;
     tri.k0 = 0, tri.k1 = -1, tri.r0 = 0, tri.r1 = -1;
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
     int64_t area = int64_t(v[1]->X - v[0]->X) * (v[2]->Y - v[0]->Y) - int64_t(v[1]->Y - v[0]->Y) * (v[2]->X - v[0]->X);
@@ -127,10 +128,11 @@ bool setup_triangle(const Frame &f, Triangle &tri) {
     }
     int64_t lo_x = std::min({v[0]->X, v[1]->X, v[2]->X}), hi_x = std::max({v[0]->X, v[1]->X, v[2]->X});
     int64_t lo_y = std::min({v[0]->Y, v[1]->Y, v[2]->Y}), hi_y = std::max({v[0]->Y, v[1]->Y, v[2]->Y});
-    int64_t k0 = std::max<int64_t>(0, ceil_div(lo_x - offset, step));
-    int64_t k1 = std::min<int64_t>(f.sw - 1, floor_div(hi_x - offset, step));
-    int64_t r0 = std::max<int64_t>(0, ceil_div(lo_y - offset, step));
-    int64_t r1 = std::min<int64_t>(f.sh - 1, floor_div(hi_y - offset, step));
+    const int shift = kSubpixelBits - (f.n == 4 ? 2 : f.n - 1);  // log2(step)
+    int64_t k0 = std::max<int64_t>(0, ceil_shift(lo_x - offset, shift));
+    int64_t k1 = std::min<int64_t>(f.sw - 1, floor_shift(hi_x - offset, shift));
+    int64_t r0 = std::max<int64_t>(0, ceil_shift(lo_y - offset, shift));
+    int64_t r1 = std::min<int64_t>(f.sh - 1, floor_shift(hi_y - offset, shift));
     if (k0 > k1 || r0 > r1) return false;
     tri.k0 = int32_t(k0), tri.k1 = int32_t(k1), tri.r0 = int32_t(r0), tri.r1 = int32_t(r1);
     depth_plane(tri, *v[0], *v[1], *v[2]);
@@ -139,7 +141,7 @@ bool setup_triangle(const Frame &f, Triangle &tri) {
 
 // Each band's list, in scene order: counted per share of the triangles, then filled.
 void bin_triangles(Frame &f) {
-    const int64_t band_samples = int64_t(f.band_rows) * f.n;
+    const int band_shift = __builtin_ctzll(uint64_t(f.band_rows) * uint64_t(f.n));  // 16 n: a power of two
     const size_t bands = size_t((f.height + f.band_rows - 1) / f.band_rows);
     const size_t n = f.triangles.size();
     const size_t shares = std::max<size_t>(1, std::min<size_t>(size_t(f.threads), n / 65536));
@@ -150,7 +152,7 @@ void bin_triangles(Frame &f) {
                 for (size_t t = n * s / shares; t < n * (s + 1) / shares; ++t) {
                     const Triangle &tri = f.triangles[t];
                     if (tri.k0 > tri.k1) continue;
-                    for (int64_t band = tri.r0 / band_samples; band <= tri.r1 / band_samples; ++band)
+                    for (int64_t band = tri.r0 >> band_shift; band <= tri.r1 >> band_shift; ++band)
                         visit(s, size_t(band), uint32_t(t));
                 }
         });

@@ -11,9 +11,46 @@
 #include <string>
 #include <thread>
 
+struct zr_workspace {
+    std::atomic<bool> busy{false};
+    uint64_t max_bytes = 0;
+    zr::Arrays arrays;
+};
+
 namespace zr {
 
 namespace {
+
+// A render's use of its workspace: the arrays move into the frame, and back when the
+// render ends, however it ends.
+class Lease {
+  public:
+    Lease(zr_workspace *ws, Arrays &frame) : ws_(ws), frame_(frame) {
+        if (!ws_) return;
+        if (ws_->busy.exchange(true)) {
+            ws_ = nullptr;
+            throw Invalid("workspace: in use by another render");
+        }
+        ws_->arrays.swap(frame_);
+    }
+    ~Lease() {
+        if (!ws_) return;
+        Arrays kept;
+        kept.swap(frame_);
+        if (kept.capacity_bytes() <= ws_->max_bytes) {
+            kept.vertices.clear(), kept.vertex_color.clear(), kept.kind.clear();
+            kept.triangles.clear(), kept.flat_color.clear(), kept.bin.clear();
+            ws_->arrays.swap(kept);
+        }
+        ws_->busy = false;
+    }
+    Lease(const Lease &) = delete;
+    Lease &operator=(const Lease &) = delete;
+
+  private:
+    zr_workspace *ws_;
+    Arrays &frame_;
+};
 
 using Clock = std::chrono::steady_clock;
 
@@ -197,6 +234,7 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         zr::check_scene(*scene);
         zr::Clock::time_point clock = zr::Clock::now();
         zr::Frame f(*scene);
+        zr::Lease lease(scene->workspace, f);
         f.width = scene->width;
         f.height = scene->height;
         f.n = scene->samples == 16 ? 4 : scene->samples == 4 ? 2 : 1;
@@ -229,6 +267,16 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         if (stats) *stats = f.stats;
     });
 }
+
+extern "C" int32_t zr_workspace_new(uint64_t max_bytes, zr_workspace **out, zr_error *err) {
+    return zr::guarded(err, [&] {
+        if (!out) throw zr::Invalid("out: NULL");
+        *out = new zr_workspace;
+        (*out)->max_bytes = max_bytes;
+    });
+}
+
+extern "C" void zr_workspace_free(zr_workspace *workspace) { delete workspace; }
 
 extern "C" const char *zr_version(void) { return ZR_CORE_VERSION; }
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -72,6 +73,31 @@ class RenderResult:
     linear: np.ndarray | None  # (H, W, 3) float32 mean sample intensity, unclamped
     depth: np.ndarray | None  # (H, W) float64 eye-space depth of the nearest surface, inf if none
     stats: Stats
+
+
+# Workspaces keep a render's big arrays for the next render (zr_workspace_new), so warm
+# renders skip the kernel's zeroing of fresh pages. A render takes an idle one or makes
+# one, and gives it back; at most _IDLE wait, each keeping at most _KEPT_BYTES.
+_IDLE = 2
+_KEPT_BYTES = 256 << 20
+_idle: list = []
+_idle_lock = threading.Lock()
+
+
+def _take_workspace():
+    with _idle_lock:
+        if _idle:
+            return _idle.pop()
+    ffi, lib = _core.ffi, _core.lib
+    out, err = ffi.new("zr_workspace **"), ffi.new("zr_error *")
+    _core.check(lib.zr_workspace_new(_KEPT_BYTES, out, err), err)
+    return ffi.gc(out[0], lib.zr_workspace_free)
+
+
+def _give_back(workspace) -> None:
+    with _idle_lock:
+        if len(_idle) < _IDLE:
+            _idle.append(workspace)
 
 
 def _pack(scene: Scene, keep: list, threads: int, cancel: Cancel | None, debug_faces: bool = False,
@@ -152,7 +178,11 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
     target.rgb8, target.linear, target.depth = views
     stats = ffi.new("zr_stats *")
     err = ffi.new("zr_error *")
-    status = lib.zr_render(packed, target, stats, err)
+    packed.workspace = workspace = _take_workspace()
+    try:
+        status = lib.zr_render(packed, target, stats, err)
+    finally:
+        _give_back(workspace)
     try:
         _core.check(status, err)
     except ValueError as e:  # a rule only the core can check, e.g. numerically parallel up

@@ -26,7 +26,15 @@ endif()
 add_subdirectory(core)
 
 if(SKBUILD)
-  # The package finds both files next to its modules through importlib.resources.
+  # cffi's declarations of the header, parsed now rather than at every import.
+  find_package(Python COMPONENTS Interpreter REQUIRED)
+  set(_zr_ffi ${CMAKE_CURRENT_BINARY_DIR}/_ffi.py)
+  add_custom_command(OUTPUT ${_zr_ffi}
+    COMMAND Python::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/service/ffi_build.py
+            ${CMAKE_CURRENT_SOURCE_DIR}/core/include/zraster.h ${_zr_ffi}
+    DEPENDS core/include/zraster.h service/ffi_build.py VERBATIM)
+  add_custom_target(zraster_ffi ALL DEPENDS ${_zr_ffi})
+  # The package finds these next to its modules through importlib.resources.
   install(TARGETS zraster LIBRARY DESTINATION zraster)
-  install(FILES core/include/zraster.h DESTINATION zraster)
+  install(FILES core/include/zraster.h ${_zr_ffi} DESTINATION zraster)
 endif()

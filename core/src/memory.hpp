@@ -1,18 +1,16 @@
-// The allocator of a render's big arrays (vertices, triangles, bins). A 1M-triangle
-// frame touches ~200 MB: in 4 KiB pages a sixth of its time went to page faults.
+// The allocator of a render's big arrays (vertices, triangles, bins): resize() leaves
+// elements unset, as every one is written before it is read; zero-filling them first
+// would cost a pass over up to a few hundred MB. (Huge pages were tried and dropped:
+// the kernel's compaction made a cold 1M-triangle render twice as slow.)
 #pragma once
 
-#include <sys/mman.h>
-
 #include <cstddef>
-#include <cstdlib>
+#include <memory>
 #include <new>
 #include <utility>
 #include <vector>
 
 namespace zr {
-
-constexpr size_t kHugePage = size_t(2) << 20;
 
 template <class T>
 struct BigAllocator {
@@ -21,23 +19,10 @@ struct BigAllocator {
     template <class U>
     BigAllocator(const BigAllocator<U> &) {}
 
-    T *allocate(size_t n) {
-        size_t bytes = n * sizeof(T);
-        if (bytes < kHugePage) return static_cast<T *>(::operator new(bytes));
-        size_t rounded = (bytes + kHugePage - 1) / kHugePage * kHugePage;
-        void *p = std::aligned_alloc(kHugePage, rounded);
-        if (!p) throw std::bad_alloc();
-        madvise(p, rounded, MADV_HUGEPAGE);  // a hint: without transparent huge pages it is a no-op
-        return static_cast<T *>(p);
-    }
-    void deallocate(T *p, size_t n) {
-        if (n * sizeof(T) < kHugePage) ::operator delete(p);
-        else std::free(p);
-    }
-    // resize() default-initializes: every element is written before it is read, so
-    // zero-filling it first would only cost a pass over memory.
+    T *allocate(size_t n) { return std::allocator<T>().allocate(n); }
+    void deallocate(T *p, size_t n) { std::allocator<T>().deallocate(p, n); }
     template <class U>
-    void construct(U *p) noexcept { ::new (static_cast<void *>(p)) U; }
+    void construct(U *p) noexcept { ::new (static_cast<void *>(p)) U; }  // default-initialized
     template <class U, class... A>
     void construct(U *p, A &&...a) { ::new (static_cast<void *>(p)) U(std::forward<A>(a)...); }
 

@@ -163,6 +163,8 @@ struct Frame : Arrays {
     dvec3 ambient, background;
     int width, height;
     int n;            // samples per pixel side: 1, 2 or 4
+    int n_shift;      // log2(n): divisions by n are shifts in the per-sample loops
+    int64_t step;     // kSubpixel / n: subpixels from one sample to the next
     int sw, sh;       // sample grid size: width*n x height*n
     double guard;     // |x|, |y| <= guard * w keeps window coordinates in range
 

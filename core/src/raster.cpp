@@ -54,7 +54,7 @@ void depth_plane(Triangle &tri, const Vertex &a, const Vertex &b, const Vertex &
 void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi) {
     const Triangle &tri = f.triangles[t];
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
-    const int64_t step = kSubpixel / f.n, offset = step / 2;
+    const int64_t step = f.step, offset = step / 2;
     const int64_t k0 = tri.k0, k1 = tri.k1, band_r0 = int64_t(b.row0) * f.n;
 
     // Edge i is opposite vertex i, so E_i / area is vertex i's barycentric weight.
@@ -117,7 +117,7 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
 }  // namespace
 
 bool setup_triangle(const Frame &f, Triangle &tri) {
-    const int64_t offset = kSubpixel / f.n / 2;
+    const int64_t offset = f.step / 2;
     tri.k0 = 0, tri.k1 = -1, tri.r0 = 0, tri.r1 = -1;
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
     int64_t area = int64_t(v[1]->X - v[0]->X) * (v[2]->Y - v[0]->Y) - int64_t(v[1]->Y - v[0]->Y) * (v[2]->X - v[0]->X);
@@ -128,7 +128,7 @@ bool setup_triangle(const Frame &f, Triangle &tri) {
     }
     int64_t lo_x = std::min({v[0]->X, v[1]->X, v[2]->X}), hi_x = std::max({v[0]->X, v[1]->X, v[2]->X});
     int64_t lo_y = std::min({v[0]->Y, v[1]->Y, v[2]->Y}), hi_y = std::max({v[0]->Y, v[1]->Y, v[2]->Y});
-    const int shift = kSubpixelBits - (f.n == 4 ? 2 : f.n - 1);  // log2(step)
+    const int shift = kSubpixelBits - f.n_shift;  // log2(step)
     int64_t k0 = std::max<int64_t>(0, ceil_shift(lo_x - offset, shift));
     int64_t k1 = std::min<int64_t>(f.sw - 1, floor_shift(hi_x - offset, shift));
     int64_t r0 = std::max<int64_t>(0, ceil_shift(lo_y - offset, shift));
@@ -141,7 +141,7 @@ bool setup_triangle(const Frame &f, Triangle &tri) {
 
 // Each band's list, in scene order: counted per share of the triangles, then filled.
 void bin_triangles(Frame &f) {
-    const int band_shift = __builtin_ctzll(uint64_t(f.band_rows) * uint64_t(f.n));  // 16 n: a power of two
+    const int band_shift = __builtin_ctzll(uint64_t(f.band_rows)) + f.n_shift;  // 16 n
     const size_t bands = size_t((f.height + f.band_rows - 1) / f.band_rows);
     const size_t n = f.triangles.size();
     const size_t shares = std::max<size_t>(1, std::min<size_t>(size_t(f.threads), n / 65536));

@@ -238,6 +238,8 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.width = scene->width;
         f.height = scene->height;
         f.n = scene->samples == 16 ? 4 : scene->samples == 4 ? 2 : 1;
+        f.n_shift = f.n == 4 ? 2 : f.n - 1;
+        f.step = zr::kSubpixel >> f.n_shift;
         f.sw = f.width * f.n;
         f.sh = f.height * f.n;
         f.guard = double((1 << 22) / std::max(f.width, f.height) - 1);

@@ -85,7 +85,7 @@ namespace {
 
 // Perspective-correct weights of the owner triangle at sample (k, r).
 void sample_weights(const Frame &f, const Vertex *v[3], int64_t k, int64_t r, double w[3]) {
-    const int64_t step = kSubpixel / f.n, offset = step / 2;
+    const int64_t step = f.step, offset = step / 2;
     const int64_t px = k * step + offset, py = r * step + offset;
     const Vertex *a[3] = {v[1], v[2], v[0]}, *b[3] = {v[2], v[0], v[1]};
     double sum = 0;
@@ -344,9 +344,9 @@ void shade_band(const Frame &f, Band &b, const zr_target &target) {
     const int64_t first = int64_t(b.row0) * f.n;
     for (int64_t r = 0; r < int64_t(b.rows) * f.n; ++r) {
         shade_row(f, b, first + r, &b.owner[size_t(r) * size_t(f.sw)], b.row_color.data());
-        size_t pixel_row = size_t(r / f.n) * size_t(f.width);
+        size_t pixel_row = size_t(r >> f.n_shift) * size_t(f.width);
         for (int64_t k = 0; k < f.sw; ++k) {
-            size_t pixel = pixel_row + size_t(k / f.n);
+            size_t pixel = pixel_row + size_t(k >> f.n_shift);
             if (direct) store_pixel(f, target, size_t(b.row0) * size_t(f.width) + pixel, b.row_color[size_t(k)]);
             else b.pixel_sum[pixel] += b.row_color[size_t(k)];
         }

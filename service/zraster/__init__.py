@@ -8,8 +8,6 @@
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version as _version
-
 from ._core import CORE_VERSION, CoreError, RenderCancelled
 from .color import SPACES, convert
 from . import image
@@ -17,10 +15,7 @@ from .image import decode, encode
 from .render import Cancel, RenderResult, Stats, render, render_result
 from .scene import Limits, Scene, SceneError, SceneTooLarge, load
 
-try:
-    __version__ = _version("zraster")
-except PackageNotFoundError:  # running from a source tree without installing
-    __version__ = CORE_VERSION
+__version__ = CORE_VERSION  # one version for the package and the core (CMakeLists.txt, pyproject.toml)
 
 
 def render_png(scene, *, compression: int = image.PNG_COMPRESSION, threads: int = 0) -> bytes:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 
 import numpy as np
 
@@ -48,6 +47,8 @@ def encode(pixels: np.ndarray, fmt: str = "png", *, compression: int = PNG_COMPR
         spec.attribute("png:compressionLevel", compression)
         spec.attribute("png:filter", _PNG_FILTER_UP)
     # The Python bindings write only to files: encode into a private temporary one.
+    import tempfile  # here, not at import: it costs a cold start ~6 ms
+
     with tempfile.TemporaryDirectory(prefix="zraster-") as tmp:
         path = os.path.join(tmp, f"image.{fmt}")
         out = oiio.ImageOutput.create(path)
@@ -71,6 +72,8 @@ def depth_png(depth: np.ndarray, near: float, far: float) -> np.ndarray:
 def decode(data: bytes, suffix: str = "png") -> np.ndarray:
     """Read an encoded image back (uint8 for png/tiff, float32 for exr; 16-bit png as uint16)."""
     oiio = _oiio()
+    import tempfile
+
     with tempfile.TemporaryDirectory(prefix="zraster-") as tmp:
         path = os.path.join(tmp, f"image.{suffix}")
         with open(path, "wb") as f:

@@ -25,9 +25,9 @@ namespace {
 // det[x y w] of the clip-space vertices: > 0 is counter-clockwise in NDC, a front
 // face. It is the lecture's C of the face plane in viewing coordinates, up to a
 // positive factor, and keeps its meaning for triangles that cross the near plane.
-double facing_determinant(const dvec4 &a, const dvec4 &b, const dvec4 &c) {
-    return a.x * (b.y * c.w - c.y * b.w) - a.y * (b.x * c.w - c.x * b.w) +
-           a.w * (b.x * c.y - c.x * b.y);
+double facing_determinant(const Vertex &a, const Vertex &b, const Vertex &c) {
+    return a.cx * (b.cy * c.cw - c.cy * b.cw) - a.cy * (b.cx * c.cw - c.cx * b.cw) +
+           a.cw * (b.cx * c.cy - c.cx * b.cy);
 }
 
 // Signed distance of a clip-space point to a clipping plane (inside >= 0).
@@ -52,20 +52,20 @@ bool clip_before(const dvec4 &a, const dvec4 &b) {
 // order, so the two triangles sharing an edge get the bitwise same vertex.
 // A polygon vertex: its attributes, and its gouraud color on the side being drawn.
 struct Corner {
-    Vertex v;
-    dvec3 color;
+    dvec4 clip;
+    dvec3 world, normal, color;
     uint32_t index;  // in Frame::vertices; kNoTriangle for a vertex made by clipping
 };
 
 Corner intersect(const Corner &p, const Corner &q, int plane, double guard) {
-    const Corner &a = clip_before(p.v.clip, q.v.clip) ? p : q;
+    const Corner &a = clip_before(p.clip, q.clip) ? p : q;
     const Corner &b = &a == &p ? q : p;
-    double da = plane_distance(plane, a.v.clip, guard), db = plane_distance(plane, b.v.clip, guard);
+    double da = plane_distance(plane, a.clip, guard), db = plane_distance(plane, b.clip, guard);
     double t = da / (da - db);
     Corner c;
-    c.v.clip = a.v.clip + t * (b.v.clip - a.v.clip);
-    c.v.world = a.v.world + t * (b.v.world - a.v.world);
-    c.v.normal = a.v.normal + t * (b.v.normal - a.v.normal);
+    c.clip = a.clip + t * (b.clip - a.clip);
+    c.world = a.world + t * (b.world - a.world);
+    c.normal = a.normal + t * (b.normal - a.normal);
     c.color = a.color + t * (b.color - a.color);
     c.index = kNoTriangle;
     return c;
@@ -81,32 +81,19 @@ void clip_polygon(Polygon &poly, int plane, double guard) {
     Polygon out;
     for (int i = 0; i < poly.n; ++i) {
         const Corner &a = poly.c[i], &b = poly.c[(i + 1) % poly.n];
-        bool a_in = plane_distance(plane, a.v.clip, guard) >= 0;
-        bool b_in = plane_distance(plane, b.v.clip, guard) >= 0;
+        bool a_in = plane_distance(plane, a.clip, guard) >= 0;
+        bool b_in = plane_distance(plane, b.clip, guard) >= 0;
         if (a_in) out.c[out.n++] = a;
         if (a_in != b_in) out.c[out.n++] = intersect(a, b, plane, guard);
     }
     poly = out;
 }
 
-// What the classification pass decided for one triangle.
-enum : uint8_t { kDrop = 0, kKeep = 1, kClip = 2, kBack = 4, kCulled = 8 };
 
-// A share of the scene's triangles: classified, then emitted, by one worker.
-struct Chunk {
-    uint64_t begin, end;               // in the sequence of the placed objects' triangles
-    uint64_t kept = 0, fans = 0;       // triangles it emits: kept as they are, from clipping
-    uint64_t out = 0;                  // where its first one goes in Frame::triangles
-    uint64_t first_clip = 0;           // its first entry in the list of clipped triangles
-    uint64_t edge_on = 0, culled = 0, outside = 0, clipped = 0;
+// The counts of one share of the triangles, summed into the stats at the end.
+struct Counts {
+    uint64_t edge_on = 0, culled = 0, outside = 0, clipped = 0, drawn = 0;
     LightingCount lighting;
-};
-
-// A clipped triangle's fan: [first, first + count) in the list of fan triangles.
-struct Fan {
-    uint64_t triangle;
-    uint64_t first;
-    int count;
 };
 
 // Walks the placed objects along a range of the triangle sequence.
@@ -129,11 +116,11 @@ const uint32_t *source_triangle(const Frame &f, const Placed &at, uint64_t t) {
 }
 
 // Back-face detection and the view volume for one triangle.
-uint8_t classify(const Frame &f, const Placed &at, uint64_t t, Chunk &c) {
+uint8_t classify(const Frame &f, const Placed &at, uint64_t t, Counts &c) {
     const uint32_t *tri = source_triangle(f, at, t);
     const Vertex &a = f.vertices[at.first_vertex + tri[0]], &b = f.vertices[at.first_vertex + tri[1]],
                  &d = f.vertices[at.first_vertex + tri[2]];
-    double det = facing_determinant(a.clip, b.clip, d.clip);
+    double det = facing_determinant(a, b, d);
     if (det == 0 || std::isnan(det)) {
         c.edge_on++;
         return kDrop;
@@ -160,7 +147,7 @@ uint8_t classify(const Frame &f, const Placed &at, uint64_t t, Chunk &c) {
 
 // The near plane and the guard band cut the triangle into a convex polygon: its
 // new vertices go to the end of Frame::vertices, its fan to `fans`.
-int clip_triangle(Frame &f, const Placed &at, uint64_t t, uint8_t kind, std::vector<Triangle> &fans) {
+int clip_triangle(Frame &f, const Placed &at, uint64_t t, uint8_t kind) {
     const uint32_t *tri = source_triangle(f, at, t);
     const int side = (kind & kBack) ? 1 : 0;
     const bool gouraud = f.scene.shading == ZR_SHADE_GOURAUD;
@@ -168,7 +155,8 @@ int clip_triangle(Frame &f, const Placed &at, uint64_t t, uint8_t kind, std::vec
     unsigned any = 0;
     for (int k = 0; k < 3; ++k) {
         uint32_t i = at.first_vertex + tri[k];
-        poly.c[k] = {f.vertices[i], gouraud ? f.vertex_color[i].side[side] : dvec3(0), i};
+        const Vertex &v = f.vertices[i];
+        poly.c[k] = {v.clip(), v.world, v.normal, gouraud ? f.vertex_color[i].side[side] : dvec3(0), i};
         any |= f.vertices[i].code;
     }
     poly.n = 3;
@@ -179,10 +167,13 @@ int clip_triangle(Frame &f, const Placed &at, uint64_t t, uint8_t kind, std::vec
     for (int k = 0; k < poly.n; ++k) {
         Corner &c = poly.c[k];
         if (c.index != kNoTriangle) continue;  // an original vertex inside every plane: projected
-        c.v.code = uint8_t(outcode(c.v.clip, f.guard));
-        project_vertex(f, c.v);
+        Vertex v;
+        v.set_clip(c.clip);
+        v.world = c.world, v.normal = c.normal;
+        v.code = uint8_t(outcode(c.clip, f.guard));
+        project_vertex(f, v);  // sets the rest
         c.index = uint32_t(f.vertices.size());
-        f.vertices.push_back(c.v);
+        f.vertices.push_back(v);
         if (gouraud) f.vertex_color.push_back({{c.color, c.color}});
     }
     for (int k = 0; k < poly.n; ++k)
@@ -193,7 +184,7 @@ int clip_triangle(Frame &f, const Placed &at, uint64_t t, uint8_t kind, std::vec
         out.object = at.object;
         out.back = kind & kBack;
         out.culled = kind & kCulled;
-        fans.push_back(out);
+        f.triangles.push_back(out);
     }
     return poly.n - 2;
 }
@@ -244,9 +235,9 @@ int32_t round_half_away(double x) {
 }
 
 bool project_vertex(const Frame &f, Vertex &v) {
-    v.inv_w = 1.0 / v.clip.w;
+    v.inv_w = 1.0 / v.cw;
     double half_w = f.width * 0.5 * kSubpixel, half_h = f.height * 0.5 * kSubpixel;
-    double x = (v.clip.x * v.inv_w + 1.0) * half_w, y = (1.0 - v.clip.y * v.inv_w) * half_h;
+    double x = (v.cx * v.inv_w + 1.0) * half_w, y = (1.0 - v.cy * v.inv_w) * half_h;
     if (f.camera.ortho) {
         const dmat4 &view = f.camera.view;  // depth = far - distance along the view axis
         double z_view = view[0][2] * v.world.x + view[1][2] * v.world.y +
@@ -269,102 +260,92 @@ void cull_and_clip(Frame &f) {
     const uint64_t total = f.placed.empty() ? 0
         : f.placed.back().first_triangle + f.scene.objects[f.placed.back().object].n_triangles;
     // Fixed shares: results never depend on them, only the balance does.
-    const uint64_t n_chunks = std::max<uint64_t>(1, std::min<uint64_t>(uint64_t(f.threads) * 4, total / 16384));
-    std::vector<Chunk> chunks(n_chunks);
-    for (uint64_t c = 0; c < n_chunks; ++c) chunks[c].begin = total * c / n_chunks, chunks[c].end = total * (c + 1) / n_chunks;
-    BigVector<uint8_t> &kind = f.kind;
-    kind.resize(total);
+    const uint64_t n_shares = std::max<uint64_t>(1, std::min<uint64_t>(uint64_t(f.threads) * 4, total / 16384));
+    f.shares.assign(n_shares, Share{});
+    for (uint64_t c = 0; c < n_shares; ++c) {
+        f.shares[c].begin = total * c / n_shares, f.shares[c].end = total * (c + 1) / n_shares;
+        f.shares[c].bands.assign(f.bin_start.size() - 1, 0);
+    }
+    std::vector<Counts> counts(n_shares);
+    std::vector<std::vector<uint64_t>> to_clip(n_shares);
     const bool gouraud = f.scene.shading == ZR_SHADE_GOURAUD, flat = f.scene.shading == ZR_SHADE_FLAT;
     std::vector<uint8_t> sides(gouraud ? f.vertices.size() : 0);
-    std::vector<std::vector<uint64_t>> to_clip(n_chunks);
+    // Triangle t of the sequence goes to slot t: the shares write without waiting for
+    // each other, and the slots of dropped triangles are never read. Fans of clipped
+    // triangles go after the slots; room for some is reserved (never touched if unused).
+    f.kind.resize(total);
+    f.triangles.reserve(total + total / 8 + 64);
+    f.triangles.resize(total);
+    if (flat) f.flat_color.resize(total);
 
-    // 1. Classify every triangle; gouraud marks the vertex sides it will need lit.
-    parallel_for(f.threads, n_chunks, 1, [&](size_t c0, size_t c1) {
+    // 1. Classify every triangle; set up the ones drawn as they are and count their bands.
+    //    Gouraud marks the vertex sides it will need lit.
+    parallel_for(f.threads, n_shares, 1, [&](size_t c0, size_t c1) {
         for (size_t c = c0; c < c1; ++c) {
-            Chunk &chunk = chunks[c];
-            ObjectCursor objects(f, chunk.begin);
-            for (uint64_t t = chunk.begin; t < chunk.end; ++t) {
+            Share &share = f.shares[c];
+            Counts &count = counts[c];
+            ObjectCursor objects(f, share.begin);
+            for (uint64_t t = share.begin; t < share.end; ++t) {
                 if (t % 65536 == 0) check_cancel(f.scene);
                 const Placed &at = objects(t);
-                uint8_t k = classify(f, at, t, chunk);
-                kind[t] = k;
-                if (k & kKeep) chunk.kept++;
+                const uint8_t k = classify(f, at, t, count);
+                f.kind[t] = k;
+                if (k == kDrop) continue;
                 if (k & kClip) to_clip[c].push_back(t);
-                if (gouraud && (k & (kKeep | kClip))) {
-                    const uint32_t *tri = source_triangle(f, at, t);
+                const uint32_t *tri = source_triangle(f, at, t);
+                if (gouraud) {
                     uint8_t bit = uint8_t((k & kBack) ? 2 : 1);
                     for (int i = 0; i < 3; ++i) __atomic_fetch_or(&sides[at.first_vertex + tri[i]], bit, __ATOMIC_RELAXED);
                 }
+                if (!(k & kKeep)) continue;
+                Triangle &out = f.triangles[t];
+                for (int i = 0; i < 3; ++i) out.v[i] = at.first_vertex + tri[i];
+                out.object = at.object;
+                out.back = k & kBack;
+                out.culled = k & kCulled;
+                count.drawn++;
+                if (setup_triangle(f, out)) count_bands(f, out, share);
+                if (flat) f.flat_color[t] = flat_color(f, at, t, k & kBack, count.lighting);
             }
         }
     });
     if (gouraud) light_vertices(f, sides);
 
-    // 2. Clip the few triangles that cross the near plane or the guard band, in order.
-    std::vector<Triangle> fans;
-    std::vector<Fan> fan_of;
-    for (uint64_t c = 0; c < n_chunks; ++c) {
-        chunks[c].first_clip = fan_of.size();
+    // 2. Clip the few triangles that cross the near plane or the guard band, in order;
+    //    a clipped triangle's slot names its fan: v[0] the first fan slot, v[1] the count.
+    for (uint64_t c = 0; c < n_shares; ++c)
         for (uint64_t t : to_clip[c]) {
             check_cancel(f.scene);
-            chunks[c].clipped++;
+            counts[c].clipped++;
             ObjectCursor objects(f, t);
-            uint64_t first = fans.size();
-            int count = clip_triangle(f, objects(t), t, kind[t], fans);
-            if (count < 0) {
-                fans.resize(first);
-                chunks[c].outside++;
-                count = 0;
+            const Placed &at = objects(t);
+            const uint64_t first = f.triangles.size();
+            int n = clip_triangle(f, at, t, f.kind[t]);
+            if (n < 0) {
+                f.triangles.resize(first);
+                counts[c].outside++;
+                n = 0;
             }
-            fan_of.push_back({t, first, count});
-            chunks[c].fans += uint64_t(count);
+            if (first + uint64_t(n) >= kNoTriangle) throw Invalid("objects: too many triangles after clipping");
+            f.triangles[t].v[0] = uint32_t(first), f.triangles[t].v[1] = uint32_t(n);
+            counts[c].drawn += uint64_t(n);
+            dvec3 color = n > 0 && flat ? flat_color(f, at, t, f.kind[t] & kBack, counts[c].lighting) : dvec3(0);
+            for (uint64_t i = first; i < first + uint64_t(n); ++i) {
+                if (flat) f.flat_color.push_back(color);
+                if (setup_triangle(f, f.triangles[i])) count_bands(f, f.triangles[i], f.shares[c]);
+            }
         }
-    }
+    bin_triangles(f);
 
-    // 3. Emit every kept triangle and fan in scene order, each set up for the rasterizer.
-    uint64_t out = 0;
-    for (Chunk &c : chunks) c.out = out, out += c.kept + c.fans;
-    f.triangles.resize(out);
-    if (flat) f.flat_color.resize(out);
-    parallel_for(f.threads, n_chunks, 1, [&](size_t c0, size_t c1) {
-        for (size_t c = c0; c < c1; ++c) {
-            Chunk &chunk = chunks[c];
-            ObjectCursor objects(f, chunk.begin);
-            uint64_t o = chunk.out, next_clip = chunk.first_clip;
-            for (uint64_t t = chunk.begin; t < chunk.end; ++t) {
-                uint8_t k = kind[t];
-                if (!(k & (kKeep | kClip))) continue;
-                const Placed &at = objects(t);
-                uint64_t begin = o;
-                if (k & kKeep) {
-                    const uint32_t *tri = source_triangle(f, at, t);
-                    Triangle &tr = f.triangles[o++];
-                    tr = Triangle{};
-                    for (int i = 0; i < 3; ++i) tr.v[i] = at.first_vertex + tri[i];
-                    tr.object = at.object;
-                    tr.back = k & kBack;
-                    tr.culled = k & kCulled;
-                } else {
-                    const Fan &fan = fan_of[next_clip++];
-                    for (int i = 0; i < fan.count; ++i) f.triangles[o++] = fans[fan.first + size_t(i)];
-                }
-                for (uint64_t i = begin; i < o; ++i) setup_triangle(f, f.triangles[i]);
-                if (flat && o > begin) {
-                    dvec3 color = flat_color(f, at, t, k & kBack, chunk.lighting);
-                    for (uint64_t i = begin; i < o; ++i) f.flat_color[i] = color;
-                }
-            }
-        }
-    });
-    for (const Chunk &c : chunks) {
+    for (const Counts &c : counts) {
         f.stats.triangles_edge_on += c.edge_on;
         f.stats.triangles_culled += c.culled;
         f.stats.triangles_outside += c.outside;
         f.stats.triangles_clipped += c.clipped;
+        f.stats.triangles_rasterized += c.drawn;
         f.lighting.evaluations += c.lighting.evaluations;
         f.lighting.specular += c.lighting.specular;
     }
-    f.stats.triangles_rasterized += f.triangles.size();
 }
 
 }  // namespace zr

@@ -77,17 +77,23 @@ std::vector<PointLight> expand_lights(const zr_light *lights, uint64_t n);
 // ---- the per-call render state -------------------------------------------
 // A vertex as the clipper, the rasterizer and the shader see it; near/guard clipping
 // adds more. Every field is written when the vertex is made (BigVector does not zero).
-struct Vertex {
-    dvec4 clip;
-    dvec3 world;
-    dvec3 normal;          // world space, unit or zero
+// Two cache lines: back-face detection, setup and coverage read only the first.
+struct alignas(64) Vertex {
+    double cx, cy, cw;     // clip space x, y, w (z is below)
     double x, y;           // window position in px, unsnapped: the depth plane
-    double inv_w;          // 1/w, perspective-correct weights
     double depth;          // screen-linear depth, 0 at the far plane, larger = nearer
     int32_t X, Y;          // window position in 1/kSubpixel px, snapped: coverage
-    uint8_t code;          // outcode of clip
+    uint8_t code;          // outcode of clip()
     bool representable;    // projected, finite and within the fixed-point range
+    double cz;             // clip space z
+    double inv_w;          // 1/w, perspective-correct weights
+    dvec3 world;
+    dvec3 normal;          // world space, unit or zero
+
+    dvec4 clip() const { return dvec4(cx, cy, cz, cw); }
+    void set_clip(const dvec4 &c) { cx = c.x, cy = c.y, cz = c.z, cw = c.w; }
 };
+static_assert(sizeof(Vertex) == 128, "two cache lines");
 
 // Gouraud: the vertex lit with its normal [0] and with the flipped normal [1].
 struct VertexColor {
@@ -103,9 +109,22 @@ struct Triangle {
     // r: rows; empty when k0 > k1).
     int32_t k0, k1, r0, r1;
     // The depth plane through the unsnapped vertices, q = q0 + dq_dx (x - x0) + dq_dy (y - y0)
-    // in px: snapping moves coverage by 1/512 px at most, but never the depth of a surface.
-    double x0, y0, q0, dq_dx, dq_dy;
+    // in px with (x0, y0) = vertex v[0]'s (x, y): snapping moves coverage by 1/512 px at
+    // most, but never the depth of a surface.
+    double q0, dq_dx, dq_dy;
 };
+static_assert(sizeof(Triangle) == 64, "one cache line");
+
+// A fixed share of the placed objects' triangles, culled and binned by one worker at a
+// time: per band, how many triangles it adds to the band's list.
+struct Share {
+    uint64_t begin = 0, end = 0;
+    std::vector<uint64_t> bands;
+};
+
+// What the cull pass decided for a triangle (Frame::kind): dropped, drawn as it is, or
+// clipped (its slot then names its fan: v[0] the first fan triangle, v[1] how many).
+enum : uint8_t { kDrop = 0, kKeep = 1, kClip = 2, kBack = 4, kCulled = 8 };
 
 // An object inside the view volume: where its vertices start in Frame::vertices and
 // where its triangles start in the sequence of all such objects' triangles.
@@ -139,18 +158,21 @@ struct Band {
 // The big arrays of a render, lent by the zr_workspace when there is one.
 struct Arrays {
     BigVector<Vertex> vertices;
+    BigVector<dvec3> derived_normal;      // per vertex of an object without normals: its faces' sum
     BigVector<VertexColor> vertex_color;  // gouraud only, per vertex
     BigVector<uint8_t> kind;              // per triangle of the placed objects: clip.cpp's decision
-    BigVector<Triangle> triangles;        // in scene order
-    BigVector<dvec3> flat_color;          // flat only, per triangle
+    BigVector<Triangle> triangles;        // slot t: triangle t of the placed objects; then fans
+    BigVector<dvec3> flat_color;          // flat only, per triangle slot
     BigVector<uint32_t> bin;              // every band's triangles, one band after the other
 
     void swap(Arrays &o) {
-        vertices.swap(o.vertices), vertex_color.swap(o.vertex_color), kind.swap(o.kind);
+        vertices.swap(o.vertices), derived_normal.swap(o.derived_normal);
+        vertex_color.swap(o.vertex_color), kind.swap(o.kind);
         triangles.swap(o.triangles), flat_color.swap(o.flat_color), bin.swap(o.bin);
     }
     size_t capacity_bytes() const {
-        return vertices.capacity() * sizeof(Vertex) + vertex_color.capacity() * sizeof(VertexColor) +
+        return vertices.capacity() * sizeof(Vertex) + derived_normal.capacity() * sizeof(dvec3) +
+               vertex_color.capacity() * sizeof(VertexColor) +
                kind.capacity() + triangles.capacity() * sizeof(Triangle) +
                flat_color.capacity() * sizeof(dvec3) + bin.capacity() * sizeof(uint32_t);
     }
@@ -169,6 +191,7 @@ struct Frame : Arrays {
     double guard;     // |x|, |y| <= guard * w keeps window coordinates in range
 
     int band_rows;    // pixel rows per band
+    int band_shift;   // log2(band_rows * n): a sample row's band is row >> band_shift
     int threads;      // workers for the bands
     bool depth_test;  // false: a lone convex object, whose visible faces never overlap
     int simd;         // zr_simd path of the lighting, never ZR_SIMD_AUTO
@@ -176,6 +199,7 @@ struct Frame : Arrays {
     std::vector<Placed> placed;
     // Per band, its triangles in scene order: bin[bin_start[b] .. bin_start[b + 1]).
     std::vector<uint64_t> bin_start;
+    std::vector<Share> shares;
 
     zr_stats stats{};
     LightingCount lighting;  // of the serial stages: flat faces, gouraud vertices
@@ -193,10 +217,11 @@ void cull_and_clip(Frame &f);                      // clip.cpp
 bool project_vertex(const Frame &f, Vertex &v);    // clip.cpp
 unsigned outcode(const dvec4 &c, double guard);    // clip.cpp
 bool setup_triangle(const Frame &f, Triangle &tri);  // raster.cpp: orientation, bounds, depth plane
-void bin_triangles(Frame &f);                      // raster.cpp
+void count_bands(const Frame &f, const Triangle &tri, Share &share);  // raster.cpp
+void bin_triangles(Frame &f);                      // raster.cpp: the bands' lists from the shares
 void raster_band(const Frame &f, Band &b, bool keep_depth);  // raster.cpp
 void shade_band(const Frame &f, Band &b, const zr_target &target);  // shade.cpp
-void resolve_band(const Frame &f, const Band &b, const zr_target &target);  // shade.cpp
+void resolve_band(const Frame &f, Band &b, const zr_target &target);  // shade.cpp
 void clear_band(const Frame &f, const Band &b, const zr_target &target);    // shade.cpp
 
 // Lighting helpers the clipper and the shader share.

@@ -41,7 +41,7 @@ void depth_plane(Triangle &tri, const Vertex &a, const Vertex &b, const Vertex &
     double ux = b.x - a.x, uy = b.y - a.y, vx = c.x - a.x, vy = c.y - a.y;
     double uq = b.depth - a.depth, vq = c.depth - a.depth;
     double C = ux * vy - uy * vx;
-    tri.x0 = a.x, tri.y0 = a.y, tri.q0 = a.depth;
+    tri.q0 = a.depth;
     if (C != 0 && std::isfinite(C)) {
         tri.dq_dx = (uq * vy - uy * vq) / C;  // -A/C
         tri.dq_dy = (ux * vq - uq * vx) / C;  // -B/C
@@ -63,7 +63,7 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
     // The depth plane per sample step: -A/C and -B/C, and its value at a sample.
     const double pitch = 1.0 / f.n, dq_dx = tri.dq_dx * pitch, dq_dy = tri.dq_dy * pitch;
     auto plane = [&](int64_t k, int64_t r) {
-        return tri.q0 + tri.dq_dx * ((double(k) + 0.5) * pitch - tri.x0) + tri.dq_dy * ((double(r) + 0.5) * pitch - tri.y0);
+        return tri.q0 + tri.dq_dx * ((double(k) + 0.5) * pitch - v[0]->x) + tri.dq_dy * ((double(r) + 0.5) * pitch - v[0]->y);
     };
     const bool incremental = f.scene.depth_mode == ZR_DEPTH_INCREMENTAL;
     const bool keep_depth = !b.depth.empty();
@@ -139,35 +139,36 @@ bool setup_triangle(const Frame &f, Triangle &tri) {
     return true;
 }
 
-// Each band's list, in scene order: counted per share of the triangles, then filled.
+void count_bands(const Frame &f, const Triangle &tri, Share &share) {
+    for (int64_t band = tri.r0 >> f.band_shift; band <= tri.r1 >> f.band_shift; ++band) share.bands[size_t(band)]++;
+}
+
+// Each band's list, in scene order: every share fills its part of each band's list.
 void bin_triangles(Frame &f) {
-    const int band_shift = __builtin_ctzll(uint64_t(f.band_rows)) + f.n_shift;  // 16 n
-    const size_t bands = size_t((f.height + f.band_rows - 1) / f.band_rows);
-    const size_t n = f.triangles.size();
-    const size_t shares = std::max<size_t>(1, std::min<size_t>(size_t(f.threads), n / 65536));
-    std::vector<uint64_t> count(shares * bands, 0);  // count[share * bands + band]
-    auto each = [&](auto visit) {
-        parallel_for(int(shares), shares, 1, [&](size_t s0, size_t s1) {
-            for (size_t s = s0; s < s1; ++s)
-                for (size_t t = n * s / shares; t < n * (s + 1) / shares; ++t) {
-                    const Triangle &tri = f.triangles[t];
-                    if (tri.k0 > tri.k1) continue;
-                    for (int64_t band = tri.r0 >> band_shift; band <= tri.r1 >> band_shift; ++band)
-                        visit(s, size_t(band), uint32_t(t));
-                }
-        });
-    };
-    each([&](size_t s, size_t band, uint32_t) { count[s * bands + band]++; });
-    f.bin_start.assign(bands + 1, 0);
-    std::vector<uint64_t> cursor(shares * bands);
+    const size_t bands = f.bin_start.size() - 1;
+    std::vector<uint64_t> cursor(f.shares.size() * bands);  // cursor[share * bands + band]
     uint64_t at = 0;
     for (size_t band = 0; band < bands; ++band) {
         f.bin_start[band] = at;
-        for (size_t s = 0; s < shares; ++s) cursor[s * bands + band] = at, at += count[s * bands + band];
+        for (size_t s = 0; s < f.shares.size(); ++s) cursor[s * bands + band] = at, at += f.shares[s].bands[band];
     }
     f.bin_start[bands] = at;
     f.bin.resize(at);
-    each([&](size_t s, size_t band, uint32_t t) { f.bin[cursor[s * bands + band]++] = t; });
+    auto add = [&](uint64_t *share_cursor, uint32_t t) {
+        const Triangle &tri = f.triangles[t];
+        if (tri.k0 > tri.k1) return;
+        for (int64_t band = tri.r0 >> f.band_shift; band <= tri.r1 >> f.band_shift; ++band)
+            f.bin[share_cursor[band]++] = t;
+    };
+    parallel_for(f.threads, f.shares.size(), 1, [&](size_t s0, size_t s1) {
+        for (size_t s = s0; s < s1; ++s)
+            for (uint64_t t = f.shares[s].begin; t < f.shares[s].end; ++t) {
+                const uint8_t k = f.kind[t];
+                if (k & kKeep) add(&cursor[s * bands], uint32_t(t));
+                if (k & kClip)  // its fan, in fan order
+                    for (uint32_t i = 0; i < f.triangles[t].v[1]; ++i) add(&cursor[s * bands], f.triangles[t].v[0] + i);
+            }
+    });
 }
 
 void raster_band(const Frame &f, Band &b, bool keep_depth) {

@@ -38,7 +38,7 @@ class Lease {
         Arrays kept;
         kept.swap(frame_);
         if (kept.capacity_bytes() <= ws_->max_bytes) {
-            kept.vertices.clear(), kept.vertex_color.clear(), kept.kind.clear();
+            kept.vertices.clear(), kept.derived_normal.clear(), kept.vertex_color.clear(), kept.kind.clear();
             kept.triangles.clear(), kept.flat_color.clear(), kept.bin.clear();
             ws_->arrays.swap(kept);
         }
@@ -216,12 +216,14 @@ void check_scene(const zr_scene &s) {
     require(s.n_lights == 0 || s.lights, "lights: NULL");
     require(s.n_objects == 0 || s.objects, "objects: NULL");
     for (uint64_t i = 0; i < s.n_lights; ++i) check_light(s.lights[i], i);
-    uint64_t positions = 0;
+    uint64_t positions = 0, triangles = 0;
     for (uint64_t i = 0; i < s.n_objects; ++i) {
         check_object(s.objects[i], i);
         positions += s.objects[i].n_positions;
+        triangles += s.objects[i].n_triangles;
     }
     require(positions < (uint64_t(1) << 31), "objects: more than 2^31 positions in all");
+    require(triangles < (uint64_t(1) << 31), "objects: more than 2^31 triangles in all");
 }
 
 }  // namespace zr
@@ -244,6 +246,8 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.sh = f.height * f.n;
         f.guard = double((1 << 22) / std::max(f.width, f.height) - 1);
         f.band_rows = 16;
+        f.band_shift = 4 + f.n_shift;
+        f.bin_start.assign(size_t((f.height + f.band_rows - 1) / f.band_rows) + 1, 0);
         f.depth_test = !(scene->n_objects == 1 && scene->objects[0].convex && scene->cull != ZR_CULL_NONE &&
                          !scene->debug_faces);
         f.threads = scene->threads > 0 ? scene->threads
@@ -259,7 +263,6 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         zr::transform_objects(f);
         f.stats.seconds_setup = zr::seconds_since(clock);
         zr::cull_and_clip(f);
-        zr::bin_triangles(f);
         f.stats.seconds_cull_clip = zr::seconds_since(clock);
         f.stats.lighting_evaluations = f.lighting.evaluations;
         f.stats.specular_evaluations = f.lighting.specular;

@@ -126,19 +126,26 @@ double srgb_encode(double c) {
 uint8_t quantize(double c, bool srgb) {
     c = std::min(1.0, std::max(0.0, c));
     if (srgb) c = srgb_encode(c);
-    return uint8_t(std::floor(255 * c + 0.5));
+    return uint8_t(int(255 * c + 0.5));  // floor: the value is positive; no libm call
 }
 
 }  // namespace
 
 namespace {
 
-void store_pixel(const Frame &f, const zr_target &target, size_t p, const dvec3 &mean) {
-    const bool srgb = f.scene.encoding == ZR_ENCODE_SRGB;
-    for (int c = 0; c < 3; ++c) {
-        target.rgb8[3 * p + c] = quantize(mean[c], srgb);
-        if (target.linear) target.linear[3 * p + c] = float(mean[c]);
+// `count` pixels from `first` on, from their mean intensities: channel after channel,
+// so the linear case compiles to vector instructions.
+void store_pixels(const Frame &f, const zr_target &target, size_t first, const dvec3 *mean, size_t count) {
+    const double *in = &mean[0].x;  // dvec3 is three packed doubles
+    uint8_t *out = target.rgb8 + 3 * first;
+    const size_t n = 3 * count;
+    if (f.scene.encoding == ZR_ENCODE_SRGB) {
+        for (size_t j = 0; j < n; ++j) out[j] = quantize(in[j], true);
+    } else {
+        for (size_t j = 0; j < n; ++j) out[j] = uint8_t(int(255 * std::min(1.0, std::max(0.0, in[j])) + 0.5));
     }
+    if (target.linear)
+        for (size_t j = 0; j < n; ++j) target.linear[3 * first + j] = float(in[j]);
 }
 
 }  // namespace
@@ -344,12 +351,12 @@ void shade_band(const Frame &f, Band &b, const zr_target &target) {
     const int64_t first = int64_t(b.row0) * f.n;
     for (int64_t r = 0; r < int64_t(b.rows) * f.n; ++r) {
         shade_row(f, b, first + r, &b.owner[size_t(r) * size_t(f.sw)], b.row_color.data());
-        size_t pixel_row = size_t(r >> f.n_shift) * size_t(f.width);
-        for (int64_t k = 0; k < f.sw; ++k) {
-            size_t pixel = pixel_row + size_t(k >> f.n_shift);
-            if (direct) store_pixel(f, target, size_t(b.row0) * size_t(f.width) + pixel, b.row_color[size_t(k)]);
-            else b.pixel_sum[pixel] += b.row_color[size_t(k)];
+        if (direct) {
+            store_pixels(f, target, size_t(b.row0 + r) * size_t(f.width), b.row_color.data(), size_t(f.width));
+            continue;
         }
+        size_t pixel_row = size_t(r >> f.n_shift) * size_t(f.width);
+        for (int64_t k = 0; k < f.sw; ++k) b.pixel_sum[pixel_row + size_t(k >> f.n_shift)] += b.row_color[size_t(k)];
     }
 }
 
@@ -377,10 +384,14 @@ void clear_band(const Frame &f, const Band &b, const zr_target &target) {
     if (target.depth) std::fill(target.depth + first, target.depth + first + count, std::numeric_limits<double>::infinity());
 }
 
-void resolve_band(const Frame &f, const Band &b, const zr_target &target) {
+void resolve_band(const Frame &f, Band &b, const zr_target &target) {
     const double inv = 1.0 / double(f.n * f.n);
     const size_t first = size_t(b.row0) * size_t(f.width);
-    for (size_t p = 0; p < b.pixel_sum.size(); ++p) store_pixel(f, target, first + p, b.pixel_sum[p] * inv);
+    for (int j = 0; j < b.rows && !b.pixel_sum.empty(); ++j) {  // empty: stored as shaded
+        const size_t row = size_t(j) * size_t(f.width);
+        for (int i = 0; i < f.width; ++i) b.row_color[size_t(i)] = b.pixel_sum[row + size_t(i)] * inv;
+        store_pixels(f, target, first + row, b.row_color.data(), size_t(f.width));
+    }
     if (!target.depth) return;
     for (int j = 0; j < b.rows; ++j)
         for (int i = 0; i < f.width; ++i) {

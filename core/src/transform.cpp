@@ -80,12 +80,13 @@ bool bounds_outside(const dmat4 &to_clip, const zr_object &o) {
 }
 
 // Area-weighted vertex normals, the sum of the adjacent faces' cross products, into
-// v[i].normal. Each worker owns a range of vertices and scans every face, so each sum
-// is taken in face order: the same bits for any number of workers.
-void face_weighted_normals(const Frame &f, const zr_object &o, Vertex *v) {
+// n[i] (packed, not in the vertices: the sums stay in cache). Each worker owns a range
+// of vertices and scans every face, so each sum is taken in face order: the same bits
+// for any number of workers.
+void face_weighted_normals(const Frame &f, const zr_object &o, dvec3 *n) {
     const double *p = o.positions;
     parallel_for(f.threads, o.n_positions, 65536, [&](size_t begin, size_t end) {
-        for (size_t i = begin; i < end; ++i) v[i].normal = dvec3(0);
+        std::fill(n + begin, n + end, dvec3(0));
         for (uint64_t t = 0; t < o.n_triangles; ++t) {
             const uint32_t *tri = o.triangles + 3 * t;
             bool mine[3];
@@ -96,18 +97,20 @@ void face_weighted_normals(const Frame &f, const zr_object &o, Vertex *v) {
             dvec3 c(p[3 * tri[2]], p[3 * tri[2] + 1], p[3 * tri[2] + 2]);
             dvec3 face = glm::cross(b - a, c - a);
             for (int k = 0; k < 3; ++k)
-                if (mine[k]) v[tri[k]].normal += face;
+                if (mine[k]) n[tri[k]] += face;
         }
     });
 }
 
-void transform_vertex(const Frame &f, const Placed &at, const zr_object &o, size_t i, Vertex &v) {
+void transform_vertex(const Frame &f, const Placed &at, const zr_object &o, size_t i, const dvec3 *derived,
+                      Vertex &v) {
     dvec3 p(o.positions[3 * i], o.positions[3 * i + 1], o.positions[3 * i + 2]);
     v.world = dvec3(at.model * dvec4(p, 1));
-    v.clip = f.camera.view_proj * dvec4(v.world, 1);
-    dvec3 n = o.normals ? dvec3(o.normals[3 * i], o.normals[3 * i + 1], o.normals[3 * i + 2]) : v.normal;
+    const dvec4 clip = f.camera.view_proj * dvec4(v.world, 1);
+    v.set_clip(clip);
+    dvec3 n = o.normals ? dvec3(o.normals[3 * i], o.normals[3 * i + 1], o.normals[3 * i + 2]) : derived[i];
     v.normal = safe_normalize(at.normal_to_world * n);
-    v.code = uint8_t(outcode(v.clip, f.guard));
+    v.code = uint8_t(outcode(clip, f.guard));
     v.x = v.y = v.inv_w = v.depth = 0;
     v.X = v.Y = 0;
     v.representable = false;
@@ -133,9 +136,12 @@ void transform_objects(Frame &f) {
         triangles += o.n_triangles;
     }
     f.vertices.resize(vertices);
+    f.derived_normal.clear();
     for (const Placed &at : f.placed) {
         const zr_object &o = f.scene.objects[at.object];
-        if (!o.normals) face_weighted_normals(f, o, f.vertices.data() + at.first_vertex);
+        if (o.normals) continue;
+        f.derived_normal.resize(vertices);
+        face_weighted_normals(f, o, f.derived_normal.data() + at.first_vertex);
     }
     // Vertices are independent: the workers share them out across objects.
     parallel_for(f.threads, f.vertices.size(), 16384, [&](size_t begin, size_t end) {
@@ -144,7 +150,8 @@ void transform_objects(Frame &f) {
                                    [](size_t i, const Placed &p) { return i < p.first_vertex; }) - 1;
         for (size_t i = begin; i < end; ++i) {
             while (at + 1 != f.placed.end() && i >= (at + 1)->first_vertex) ++at;
-            transform_vertex(f, *at, f.scene.objects[at->object], i - at->first_vertex, f.vertices[i]);
+            transform_vertex(f, *at, f.scene.objects[at->object], i - at->first_vertex,
+                             f.derived_normal.data() + at->first_vertex, f.vertices[i]);
         }
     });
 }

@@ -93,6 +93,63 @@ static void test_bad_input_is_reported_not_fatal(void) {
     CHECK(zr_render(&s, &target, NULL, NULL) == ZR_INVALID);
 }
 
+/* A workspace lends the same arrays to render after render: a big scene, then a small
+ * one, then the big one again give exactly the images they give without it. */
+static void test_workspace_reuse_changes_nothing(void) {
+    zr_workspace *ws = NULL;
+    zr_error err;
+    CHECK(zr_workspace_new(1u << 30, NULL, &err) == ZR_INVALID);
+    CHECK(zr_workspace_new(1u << 30, &ws, &err) == ZR_OK && ws != NULL);
+    const int sides[3] = {64, 9, 64};
+    uint8_t *fresh = malloc(64 * 64 * 3), *reused = malloc(64 * 64 * 3);
+    for (int i = 0; i < 3; ++i) {
+        zr_object object;
+        zr_scene s = quad_scene(&object, sides[i], sides[i]);
+        s.ambient[0] = 0.1 * (i + 1);
+        zr_target a = {fresh, NULL, NULL}, b = {reused, NULL, NULL};
+        CHECK(zr_render(&s, &a, NULL, &err) == ZR_OK);
+        s.workspace = ws;
+        CHECK(zr_render(&s, &b, NULL, &err) == ZR_OK);
+        CHECK(memcmp(fresh, reused, (size_t)sides[i] * sides[i] * 3) == 0);
+    }
+    zr_workspace_free(ws);
+    zr_workspace_free(NULL);
+    free(fresh);
+    free(reused);
+}
+
+/* Every SIMD path this CPU has gives the same bits; a path it lacks is an error, not a crash. */
+static void test_simd_paths_agree(void) {
+    zr_object object;
+    zr_scene s = quad_scene(&object, 16, 16);
+    zr_light light;
+    memset(&light, 0, sizeof light);
+    light.type = ZR_POINT;
+    light.position[0] = 1, light.position[1] = 2, light.position[2] = 3;
+    light.intensity[0] = light.intensity[1] = light.intensity[2] = 0.8;
+    s.lights = &light;
+    s.n_lights = 1;
+    object.material.kd = 0.7, object.material.ks = 0.5, object.material.ns = 12.5;
+    float base[16 * 16 * 3], other[16 * 16 * 3];
+    uint8_t rgb[16 * 16 * 3];
+    zr_stats stats;
+    zr_error err;
+    zr_target target = {rgb, base, NULL};
+    s.simd = ZR_SIMD_BASELINE;
+    CHECK(zr_render(&s, &target, &stats, &err) == ZR_OK && stats.simd == ZR_SIMD_BASELINE);
+    target.linear = other;
+    for (int path = ZR_SIMD_AVX2; path <= ZR_SIMD_AVX512; ++path) {
+        s.simd = path;
+        int32_t status = zr_render(&s, &target, &stats, &err);
+        CHECK(status == ZR_OK || (status == ZR_INVALID && strstr(err.message, "this CPU has no")));
+        if (status == ZR_OK) CHECK(stats.simd == (uint64_t)path && memcmp(base, other, sizeof base) == 0);
+    }
+    s.simd = 7;
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID && strstr(err.message, "simd") != NULL);
+    s.simd = ZR_SIMD_AUTO;
+    CHECK(zr_render(&s, &target, &stats, &err) == ZR_OK && stats.simd != ZR_SIMD_AUTO);
+}
+
 static void test_convert_white_to_yiq(void) {
     double white[3] = {1, 1, 1}, yiq[3];
     zr_error err;
@@ -112,6 +169,8 @@ int main(void) {
     test_struct_sizes();
     test_quad_covers_every_pixel_once();
     test_bad_input_is_reported_not_fatal();
+    test_workspace_reuse_changes_nothing();
+    test_simd_paths_agree();
     test_convert_white_to_yiq();
     test_sphere_counts();
     if (failures) fprintf(stderr, "%d check(s) failed\n", failures);

@@ -1,0 +1,163 @@
+"""The fast paths change no bit: SIMD copies of the lighting, workspaces, a cold import."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import zraster
+from zraster import _core
+from zraster.render import _pack
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLES = int(os.environ.get("ZRASTER_STRESS_EXAMPLES", "25"))
+
+
+def available_paths() -> list[str]:
+    """The SIMD paths this CPU can run; "baseline" always."""
+    doc = {"width": 4, "height": 4}
+    paths = []
+    for simd in ("baseline", "avx2", "avx512"):
+        try:
+            assert zraster.render_result(doc, simd=simd).stats.simd == simd
+            paths.append(simd)
+        except zraster.SceneError as e:
+            assert "this CPU has no" in str(e)
+    return paths
+
+
+PATHS = available_paths()
+
+
+def lit_mesh(seed: int, specular: str, projection: str, samples: int) -> dict:
+    rng = np.random.default_rng(seed)
+    positions = rng.uniform(-1, 1, (40, 3))
+    normals = rng.normal(size=(40, 3))
+    normals[::7] = 0  # zero normals: ambient only
+    normals[3] *= 1e-200  # tiny, but a direction
+    triangles = rng.integers(0, 40, (80, 3))
+    lights = [{"type": "point", "position": rng.uniform(-3, 3, 3).tolist(), "intensity": rng.uniform(0, 1, 3).tolist()},
+              {"type": "directional", "direction": rng.normal(size=3).tolist()},
+              {"type": "area", "position": [0, 3, 1], "u": [1, 0, 0], "v": [0, 0, 1], "samples": [2, 3]}]
+    material = {"color": rng.uniform(0, 1, 3).tolist(), "ka": 0.3, "kd": 0.8,
+                "ks": float(rng.choice([0.0, 0.6])), "ns": float(rng.choice([0.0, 1.0, 17.0, 12.75, 300.0]))}
+    return {"width": 37, "height": 23, "ambient": 0.25, "lights": lights,
+            "camera": {"projection": projection, "eye": [0.3, 0.2, 3], "ortho_height": 3},
+            "objects": [{"mesh": {"positions": positions, "normals": normals, "triangles": triangles},
+                         "material": material}],
+            "render": {"cull": "none", "specular": specular, "samples": samples}}
+
+
+@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+          derandomize=os.environ.get("ZRASTER_STRESS_RANDOM") is None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["blinn", "phong"]), st.sampled_from(["perspective", "orthographic"]),
+       st.sampled_from([1, 4]))
+def test_every_simd_path_gives_the_same_bits(seed, specular, projection, samples):
+    doc = lit_mesh(seed, specular, projection, samples)
+    base = zraster.render_result(doc, linear=True, simd="baseline")
+    assert base.stats.specular_evaluations <= base.stats.lighting_evaluations * base.stats.lights_expanded
+    for simd in PATHS:
+        other = zraster.render_result(doc, linear=True, simd=simd, threads=2)
+        np.testing.assert_array_equal(base.linear, other.linear)
+        np.testing.assert_array_equal(base.image, other.image)
+        assert other.stats.lighting_evaluations == base.stats.lighting_evaluations
+        assert other.stats.specular_evaluations == base.stats.specular_evaluations
+
+
+def test_the_widest_path_is_the_default_and_unknown_ones_are_refused():
+    assert zraster.render_result({"width": 4, "height": 4}).stats.simd == PATHS[-1]
+    with pytest.raises(ValueError, match="simd: expected one of auto, baseline, avx2, avx512"):
+        zraster.render_result({"width": 4, "height": 4}, simd="sse9")
+
+
+# ---- workspaces ---------------------------------------------------------------
+
+def raw_render(scene: zraster.Scene, workspace) -> tuple[int, str, np.ndarray]:
+    """zr_render straight through cffi, with the workspace given (or ffi.NULL)."""
+    ffi, lib = _core.ffi, _core.lib
+    keep: list = []
+    packed = _pack(scene, keep, 1, None)
+    packed.workspace = workspace
+    image = np.zeros((scene.height, scene.width, 3), np.uint8)
+    target = ffi.new("zr_target *")
+    target.rgb8 = ffi.from_buffer("uint8_t[]", image, require_writable=True)
+    err = ffi.new("zr_error *")
+    status = lib.zr_render(packed, target, ffi.NULL, err)
+    return status, ffi.string(err.message).decode(), image
+
+
+def new_workspace(max_bytes: int):
+    ffi, lib = _core.ffi, _core.lib
+    out, err = ffi.new("zr_workspace **"), ffi.new("zr_error *")
+    _core.check(lib.zr_workspace_new(max_bytes, out, err), err)
+    return ffi.gc(out[0], lib.zr_workspace_free)
+
+
+def test_a_workspace_carries_no_state_from_one_render_to_the_next():
+    gouraud, flat = lit_mesh(2, "phong", "orthographic", 4), lit_mesh(3, "blinn", "perspective", 1)
+    gouraud["render"]["shading"], flat["render"]["shading"] = "gouraud", "flat"
+    scenes = [lit_mesh(1, "blinn", "perspective", 1), gouraud, {"width": 9, "height": 5}, flat,
+              lit_mesh(1, "blinn", "perspective", 1)]
+    loaded = [zraster.load(d) for d in scenes]
+    fresh = [raw_render(s, _core.ffi.NULL)[2] for s in loaded]
+    for kept in (0, 1 << 30):  # freed after each render, or kept
+        workspace = new_workspace(kept)
+        for scene, expected in zip(loaded, fresh):
+            status, message, image = raw_render(scene, workspace)
+            assert status == _core.lib.ZR_OK, message
+            np.testing.assert_array_equal(image, expected)
+
+
+def test_a_workspace_serves_one_render_at_a_time():
+    big = zraster.load({"width": 640, "height": 480, "lights": [{"type": "point", "position": [1, 2, 3]}],
+                        "objects": [{"primitive": {"type": "sphere", "segments": 400, "rings": 300}}]})
+    small = zraster.load({"width": 8, "height": 8, "objects": [{"primitive": {"type": "cube"}}]})
+    expected = raw_render(small, _core.ffi.NULL)[2]
+    workspace = new_workspace(1 << 30)
+    done = threading.Event()
+    outcomes = []
+
+    def other():
+        while not done.is_set():
+            status, message, image = raw_render(small, workspace)
+            outcomes.append(status == _core.lib.ZR_OK and np.array_equal(image, expected)
+                            or (status == _core.lib.ZR_INVALID and message == "workspace: in use by another render"))
+            if status == _core.lib.ZR_INVALID:
+                outcomes.append("refused")
+
+    thread = threading.Thread(target=other)
+    thread.start()
+    try:
+        while True:  # until the big render has held the workspace once
+            status, message, _ = raw_render(big, workspace)
+            if status == _core.lib.ZR_OK:
+                break
+            assert message == "workspace: in use by another render"
+    finally:
+        done.set()
+        thread.join()
+    assert "refused" in outcomes  # the small renders ran while the big one held it ...
+    assert all(o for o in outcomes)  # ... and every one was either refused or right
+
+
+# ---- a cold start -----------------------------------------------------------
+
+def test_import_needs_no_c_parser_and_no_package_metadata():
+    code = "import sys, zraster; print(sorted(m for m in ('pycparser', 'importlib.metadata', 'OpenImageIO') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd="/")
+    assert out.stdout.strip() == "[]"
+
+
+def test_one_version_for_the_package_the_core_and_the_build():
+    pyproject = re.search(r'^version = "([^"]+)"', (ROOT / "pyproject.toml").read_text(), re.M).group(1)
+    cmake = re.search(r"project\(zraster VERSION (\S+)", (ROOT / "CMakeLists.txt").read_text()).group(1)
+    assert zraster.__version__ == zraster.CORE_VERSION == pyproject == cmake

@@ -18,6 +18,7 @@ set(ZR_SOURCES
   src/color.cpp       # color models
   src/primitives.cpp  # cube, sphere, pyramid, plane
   src/render.cpp      # zr_render: checks and the stage order
+  src/json_rows.cpp   # the big number arrays of a scene's JSON text
 )
 list(TRANSFORM ZR_SOURCES PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 add_library(zraster SHARED ${ZR_SOURCES})

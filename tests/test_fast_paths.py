@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import subprocess
@@ -147,6 +148,98 @@ def test_a_workspace_serves_one_render_at_a_time():
         thread.join()
     assert "refused" in outcomes  # the small renders ran while the big one held it ...
     assert all(o for o in outcomes)  # ... and every one was either refused or right
+
+
+# ---- scenes read fast ---------------------------------------------------------
+
+@pytest.mark.parametrize("radius", [1.0, 0.2, 0.37, 3.3e5, 1e-3])
+def test_a_scaled_unit_sphere_is_the_cores_sphere_bit_for_bit(radius):
+    from zraster.scene import primitive_mesh, sphere_mesh
+    direct = primitive_mesh(1, (radius, 40.0, 26.0))
+    scaled = sphere_mesh(1, (radius, 40.0, 26.0), {})
+    for a, b in zip(direct, scaled):
+        assert a.dtype == b.dtype
+        np.testing.assert_array_equal(a, b)
+
+
+# Number literals as a client may write them: ones the core reads as Python does ...
+SAFE_NUMBER = st.one_of(
+    st.integers(-2**63, 2**63 - 1).map(str),
+    st.floats(allow_nan=False, allow_infinity=False, allow_subnormal=False).map(repr),
+    st.floats(allow_nan=False, allow_infinity=False, allow_subnormal=False).map(lambda x: f"{x:.17e}"),
+    st.floats(allow_nan=False, allow_infinity=False, allow_subnormal=False).map(lambda x: f"{x:g}"),
+    st.sampled_from(["-0", "-0.0", "0e5", "1E+2", "2.2250738585072014e-308", "9223372036854775807",
+                     "-9223372036854775808", "0.1", "123456789012345678901234567890e-20"]))
+# ... and ones it leaves to Python: beyond int64 or double, or not JSON numbers at all.
+OTHER_TOKEN = st.sampled_from(["1e400", "-1e400", "1e-400", "5e-324", "9223372036854775808", "18446744073709551616",
+                               "01", ".5", "1.", "+1", "NaN", "-", "1e", "true", "null", '"7"', "[1]", ""])
+SPACE = st.sampled_from(["", " ", "\n\t ", "\r\n"])
+
+
+@st.composite
+def number_rows(draw):
+    """A JSON array of rows: 3 safe numbers each, or (corrupt) with a token or a row length changed."""
+    rows = draw(st.lists(st.lists(SAFE_NUMBER, min_size=3, max_size=3), min_size=64, max_size=70))
+    corrupt = draw(st.booleans())
+    if corrupt:
+        i = draw(st.integers(0, len(rows) - 1))
+        if draw(st.booleans()):
+            rows[i][draw(st.integers(0, 2))] = draw(OTHER_TOKEN)
+        else:
+            rows[i] = rows[i][:draw(st.integers(0, 2))] if draw(st.booleans()) else rows[i] + ["1"]
+    return rows, corrupt
+
+
+def same_document(fast, slow) -> bool:
+    """The fast parse equals the slow one, where a numpy array stands for a list of rows."""
+    if isinstance(fast, np.ndarray):
+        expected = np.asarray(slow)
+        return fast.dtype == expected.dtype and fast.shape == expected.shape and \
+            np.array_equal(fast.view(np.uint64), expected.view(np.uint64))  # -0.0 is not 0.0
+    if isinstance(fast, dict):
+        return isinstance(slow, dict) and fast.keys() == slow.keys() and all(same_document(fast[k], slow[k]) for k in fast)
+    if isinstance(fast, list):
+        return isinstance(slow, list) and len(fast) == len(slow) and all(map(same_document, fast, slow))
+    return type(fast) is type(slow) and (fast == slow or fast != fast and slow != slow)
+
+
+@settings(max_examples=EXAMPLES * 4, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+          derandomize=os.environ.get("ZRASTER_STRESS_RANDOM") is None)
+@given(number_rows(), SPACE, SPACE, st.sampled_from(['"[[1, 2, 3]]"', '"\\"[[1, 2, 3]]"', '"a\\\\"']), st.booleans())
+def test_the_fast_json_path_reads_every_text_as_json_does(rows_corrupt, space, inner, string, three_deep):
+    from zraster.scene import FAST_JSON_BYTES, parse_json, parse_scene_json
+    rows, corrupt = rows_corrupt
+    array = "[" + space + ("," + space).join("[" + inner + ("," + inner).join(r) + inner + "]" for r in rows) + space + "]"
+    if three_deep:
+        array = "[" + array + "]"
+    pad = "x" * FAST_JSON_BYTES  # a big text: the fast path runs
+    text = '{"s": ' + string + ', "pad": "' + pad + '", "mesh": {"positions": ' + array + ', "more": [' + array + "]}}"
+    try:
+        slow = parse_json(text.encode())
+    except zraster.SceneError as e:
+        with pytest.raises(zraster.SceneError) as fast_error:
+            parse_scene_json(text.encode())
+        assert str(fast_error.value) == str(e)
+        return
+    fast = parse_scene_json(text.encode())
+    assert same_document(fast, slow)
+    assert same_document(parse_scene_json(text), slow)  # str input too
+    positions = fast["mesh"]["positions"]
+    if not corrupt:  # the core took it
+        assert isinstance(positions[0] if three_deep else positions, np.ndarray)
+
+
+def test_the_fast_json_path_takes_the_big_arrays_of_a_real_scene():
+    from zraster.scene import _number_rows
+    positions = np.random.default_rng(3).normal(size=(500, 3))
+    triangles = np.arange(1500).reshape(500, 3) % 500
+    text = json.dumps({"objects": [{"mesh": {"positions": positions.tolist(), "triangles": triangles.tolist()}}]}).encode()
+    found = _number_rows(text)
+    assert [a.dtype for _, _, a in found] == [np.float64, np.int64]
+    np.testing.assert_array_equal(found[0][2], positions)  # repr round-trips: the same doubles
+    np.testing.assert_array_equal(found[1][2], triangles)
+    scene = zraster.load(text.replace(b'"objects"', b'"width": 64, "height": 48, "objects"') + b" " * (1 << 16))
+    np.testing.assert_array_equal(scene.objects[0].positions, positions)
 
 
 # ---- a cold start -----------------------------------------------------------

@@ -1,6 +1,6 @@
-// libFuzzer target: any bytes become a small scene, a primitive and a batch of
-// colors. The core must answer each with a status: never a crash, a hang or
-// undefined behaviour (the fuzz build runs under ASan and UBSan).
+// libFuzzer target: any bytes are scanned as JSON text, then become a small scene, a
+// primitive and a batch of colors. The core must answer each with a status: never a
+// crash, a hang or undefined behaviour (the fuzz build runs under ASan and UBSan).
 #include "zraster.h"
 
 #include <cstdint>
@@ -46,9 +46,29 @@ struct Mesh {
     std::vector<uint32_t> triangles;
 };
 
+// The arrays found lie in the text, in order, apart, and their values in the buffer.
+void scan_json(const uint8_t *data, size_t size) {
+    std::vector<zr_json_rows> arrays(8);
+    std::vector<uint64_t> values(size / 2 + 1);
+    uint64_t n = 0;
+    if (zr_json_find_rows(reinterpret_cast<const char *>(data), size, 1, arrays.data(), arrays.size(), &n,
+                          values.data(), values.size(), nullptr) != ZR_OK || n > arrays.size())
+        __builtin_trap();
+    uint64_t end = 0, slots = 0;
+    for (uint64_t i = 0; i < n; ++i) {
+        const zr_json_rows &a = arrays[i];
+        if (a.begin < end || a.end > size || a.end < a.begin + 7 || data[a.begin] != '[' || data[a.end - 1] != ']' ||
+            a.first != slots || a.rows == 0)
+            __builtin_trap();
+        end = a.end, slots += 3 * a.rows;
+    }
+    if (slots > values.size()) __builtin_trap();
+}
+
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
+    scan_json(data, size);
     Input in{data, size};
     zr_scene s;
     std::memset(&s, 0, sizeof s);

@@ -171,6 +171,10 @@ typedef struct zr_stats {
     uint64_t sample_buffer;       /* 1 if samples were summed in a buffer before the resolve;
                                      0 with one sample per pixel, stored as it is shaded */
     uint64_t simd;                /* the zr_simd path the lighting ran on (never ZR_SIMD_AUTO) */
+    uint64_t memory_geometry;     /* bytes of the arrays transform, cull and setup filled
+                                     (vertices, triangles, bins) */
+    uint64_t memory_bands;        /* bytes of the workers' band buffers (depth, owner,
+                                     samples), at their largest */
     double seconds_setup;         /* lights, matrices, vertex transform */
     double seconds_cull_clip;     /* back faces, view volume, clipping */
     /* The bands are rasterized, shaded and resolved in parallel: these three split
@@ -200,6 +204,29 @@ int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_stats *stat
  * owns it: zr_workspace_free(NULL) does nothing. */
 int32_t zr_workspace_new(uint64_t max_bytes, zr_workspace **out, zr_error *err);
 void zr_workspace_free(zr_workspace *workspace);
+
+/* Reading scenes fast: the big arrays of a scene's JSON text (positions, normals,
+ * triangles) parsed straight into numbers, so a binding parses only what is left.
+ * An array found is one outside any string that is exactly [[n, n, n], ...] with at
+ * least min_rows rows, n a JSON number (RFC 8259 grammar, JSON whitespace only). Its
+ * values are those Python's json module gives: all integer literals within int64
+ * become int64, else every value is the double nearest the literal. An array not of
+ * that form, or with a number outside those types (1e400, 5e-324, 2^63), is left out:
+ * the binding's own parser handles it, and reports its errors. */
+typedef struct zr_json_rows {
+    uint64_t begin, end; /* the array is text[begin, end), from '[' to ']' */
+    uint64_t rows;       /* 3 * rows values, from slot `first` on */
+    uint64_t first;
+    int32_t integers;    /* 1: the slots hold int64; 0: double */
+} zr_json_rows;
+
+/* Scans text; writes at most max_arrays zr_json_rows to arrays (in text order) and
+ * their values into values, max_values 8-byte slots (length / 2 always suffice). An
+ * array that does not fit is left out. *n_arrays: how many were written. */
+int32_t zr_json_find_rows(const char *text, uint64_t length, uint64_t min_rows,
+                          zr_json_rows *arrays, uint64_t max_arrays, uint64_t *n_arrays,
+                          void *values, uint64_t max_values, zr_error *err);
+
 /* The built-in primitives, in object space, counter-clockwise from outside. */
 typedef enum zr_primitive {
     ZR_CUBE = 0,    /* p[0] = edge length, centered on the origin */
@@ -237,7 +264,7 @@ int32_t zr_convert(int32_t src, int32_t dst, const double *in, uint64_t n,
 const char *zr_version(void);
 
 /* sizeof of the public structs, in this order: zr_error, zr_camera, zr_light,
- * zr_material, zr_object, zr_scene, zr_stats, zr_target; 0 past the end. Lets a binding
+ * zr_material, zr_object, zr_scene, zr_stats, zr_target, zr_json_rows; 0 past the end. Lets a binding
  * that reads this header check that it agrees with the compiled library. */
 uint64_t zr_struct_size(int32_t index);
 

@@ -176,6 +176,12 @@ struct Arrays {
                kind.capacity() + triangles.capacity() * sizeof(Triangle) +
                flat_color.capacity() * sizeof(dvec3) + bin.capacity() * sizeof(uint32_t);
     }
+    size_t used_bytes() const {
+        return vertices.size() * sizeof(Vertex) + derived_normal.size() * sizeof(dvec3) +
+               vertex_color.size() * sizeof(VertexColor) +
+               kind.size() + triangles.size() * sizeof(Triangle) +
+               flat_color.size() * sizeof(dvec3) + bin.size() * sizeof(uint32_t);
+    }
 };
 
 struct Frame : Arrays {

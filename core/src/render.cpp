@@ -174,6 +174,9 @@ void run_bands(Frame &f, const zr_target &target) {
         f.stats.bands_cleared += b.cleared;
         busy += b.seconds_raster + b.seconds_shade + b.seconds_resolve;
     }
+    for (const Band &b : band)
+        f.stats.memory_bands += b.depth.capacity() * sizeof(double) + b.owner.capacity() * sizeof(uint32_t) +
+                                (b.pixel_sum.capacity() + b.row_color.capacity()) * sizeof(dvec3);
     double scale = busy > 0 ? wall / busy : 0;
     for (const Band &b : band) {
         f.stats.seconds_raster += b.seconds_raster * scale;
@@ -266,6 +269,7 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.stats.seconds_cull_clip = zr::seconds_since(clock);
         f.stats.lighting_evaluations = f.lighting.evaluations;
         f.stats.specular_evaluations = f.lighting.specular;
+        f.stats.memory_geometry = f.used_bytes() + f.bin_start.size() * sizeof(uint64_t);
         zr::run_bands(f, *target);
         f.stats.depth_buffer = f.depth_test && f.stats.bands_cleared + 1 < f.bin_start.size() ? 1 : 0;
         f.stats.sample_buffer = f.n > 1 && f.stats.bands_cleared + 1 < f.bin_start.size() ? 1 : 0;
@@ -295,6 +299,7 @@ extern "C" uint64_t zr_struct_size(int32_t index) {
         case 5: return sizeof(zr_scene);
         case 6: return sizeof(zr_stats);
         case 7: return sizeof(zr_target);
+        case 8: return sizeof(zr_json_rows);
         default: return 0;
     }
 }

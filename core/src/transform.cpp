@@ -146,12 +146,14 @@ void transform_objects(Frame &f) {
     // Vertices are independent: the workers share them out across objects.
     parallel_for(f.threads, f.vertices.size(), 16384, [&](size_t begin, size_t end) {
         check_cancel(f.scene);
+        if (begin == end) return;  // no objects placed: nothing to look up
         auto at = std::upper_bound(f.placed.begin(), f.placed.end(), begin,
                                    [](size_t i, const Placed &p) { return i < p.first_vertex; }) - 1;
         for (size_t i = begin; i < end; ++i) {
             while (at + 1 != f.placed.end() && i >= (at + 1)->first_vertex) ++at;
-            transform_vertex(f, *at, f.scene.objects[at->object], i - at->first_vertex,
-                             f.derived_normal.data() + at->first_vertex, f.vertices[i]);
+            const zr_object &o = f.scene.objects[at->object];
+            const dvec3 *derived = o.normals ? nullptr : f.derived_normal.data() + at->first_vertex;
+            transform_vertex(f, *at, o, i - at->first_vertex, derived, f.vertices[i]);
         }
     });
 }

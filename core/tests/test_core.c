@@ -49,9 +49,10 @@ static zr_scene quad_scene(zr_object *object, int width, int height) {
 
 static void test_struct_sizes(void) {
     const size_t sizes[] = {sizeof(zr_error), sizeof(zr_camera), sizeof(zr_light), sizeof(zr_material),
-                            sizeof(zr_object), sizeof(zr_scene), sizeof(zr_stats), sizeof(zr_target)};
-    for (int i = 0; i < 8; ++i) CHECK(zr_struct_size(i) == sizes[i]);
-    CHECK(zr_struct_size(8) == 0);
+                            sizeof(zr_object), sizeof(zr_scene), sizeof(zr_stats), sizeof(zr_target),
+                            sizeof(zr_json_rows)};
+    for (int i = 0; i < 9; ++i) CHECK(zr_struct_size(i) == sizes[i]);
+    CHECK(zr_struct_size(9) == 0);
     CHECK(strlen(zr_version()) >= 5);
 }
 

@@ -42,6 +42,8 @@ class Stats:
     depth_buffer: int
     sample_buffer: int
     simd: str  # the lighting's instruction set: "baseline", "avx2" or "avx512"
+    memory_geometry: int
+    memory_bands: int
     seconds_setup: float
     seconds_cull_clip: float
     seconds_raster: float

@@ -9,7 +9,6 @@ times is parsed once. Anything that breaks the scene format raises ``SceneError`
 
 from __future__ import annotations
 
-import base64
 import binascii
 import json
 import math
@@ -115,6 +114,19 @@ class Scene:
 
 # ---- reading the document ------------------------------------------------------
 
+_B64_ALPHABET = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/"
+
+
+def _strict_b64decode(text: str) -> bytes:
+    """base64.b64decode(validate=True), whose check is a regular expression: 0.1 s for
+    20 MB. Here the alphabet is checked by bytes.translate, at memory speed."""
+    data = text.encode("ascii")  # UnicodeEncodeError is a ValueError
+    body = data.rstrip(b"=")
+    if len(data) - len(body) > 2 or body.translate(None, _B64_ALPHABET):
+        raise ValueError("not base64")
+    return binascii.a2b_base64(data)
+
+
 def _reject_constant(name: str):
     raise SceneError(f"scene: {name} is not a number in JSON")
 
@@ -138,6 +150,61 @@ def parse_json(text: str | bytes) -> Any:
         raise SceneError(f"scene: not UTF-8 ({e.reason} at byte {e.start})") from None
     except RecursionError:
         raise SceneError("scene: JSON nested too deeply") from None
+
+
+# A scene's big arrays go straight from its text into numpy (zr_json_find_rows), and
+# json parses only the rest: 16 MB of JSON lists parse ~15x faster. Below this size
+# plain json is as quick.
+FAST_JSON_BYTES = 1 << 16
+_MIN_ROWS = 64
+
+
+def _number_rows(text: bytes) -> list[tuple[int, int, np.ndarray]]:
+    """(begin, end, array) of every [[n, n, n], ...] array of at least _MIN_ROWS rows."""
+    ffi, lib = _core.ffi, _core.lib
+    values = np.empty(len(text) // 2 + 1, dtype=np.uint64)  # enough: each number takes 2 bytes or more
+    capacity = len(text) // (8 * _MIN_ROWS) + 1
+    found = ffi.new("zr_json_rows[]", capacity)
+    count, err = ffi.new("uint64_t *"), ffi.new("zr_error *")
+    status = lib.zr_json_find_rows(ffi.from_buffer(text), len(text), _MIN_ROWS, found, capacity, count,
+                                   ffi.from_buffer(values, require_writable=True), len(values), err)
+    _core.check(status, err)
+    rows = []
+    for a in found[0:count[0]]:
+        block = values[a.first:a.first + 3 * a.rows].view(np.int64 if a.integers else np.float64)
+        rows.append((a.begin, a.end, block.reshape(a.rows, 3)))
+    return rows
+
+
+def parse_scene_json(text: str | bytes) -> Any:
+    """parse_json, with the big number arrays read by the core: the same document, the
+    same errors (any text the fast path does not take whole goes to parse_json)."""
+    original = text
+    if len(text) < FAST_JSON_BYTES:
+        return parse_json(original)
+    if isinstance(text, str):
+        text = text.encode("utf-8", "surrogatepass")
+    rows = _number_rows(text)
+    if not rows:
+        return parse_json(original)
+    # Each array becomes {"<key>": i} in the text json sees; the key cannot be guessed.
+    key = "\\u0000zraster-" + os.urandom(8).hex()  # JSON text: \u0000 is a NUL character
+    pieces, at = [], 0
+    for i, (begin, end, _) in enumerate(rows):
+        pieces += [text[at:begin], b'{"%s": %d}' % (key.encode(), i)]
+        at = end
+    pieces.append(text[at:])
+    placeholder = json.loads('"' + key + '"')
+
+    def pairs_hook(pairs):
+        if len(pairs) == 1 and pairs[0][0] == placeholder:
+            return rows[pairs[0][1]][2]
+        return _unique_keys(pairs)
+
+    try:
+        return json.loads(b"".join(pieces), parse_constant=_reject_constant, object_pairs_hook=pairs_hook)
+    except (ValueError, RecursionError):  # bad JSON: its message, positions in the original
+        return parse_json(original)
 
 
 MESH_FILE_TYPES = ("obj", "stl", "ply", "glb")
@@ -165,11 +232,13 @@ def load(doc: Any, limits: Limits | None = None, files: Mapping[str, bytes] | No
         if files is None:
             files = _Folder(path.parent)
     # JSON text holds a boolean only if it spells one: then arrays are walked to find it.
+    # A big text's big arrays arrive as numpy arrays, the rest is small: walk it always.
     may_hold_booleans = True
     if text is not None:
-        needles = ("true", "false") if isinstance(text, str) else (b"true", b"false")
-        may_hold_booleans = any(n in text for n in needles)
-        doc = parse_json(text)
+        if len(text) < FAST_JSON_BYTES:
+            needles = ("true", "false") if isinstance(text, str) else (b"true", b"false")
+            may_hold_booleans = any(n in text for n in needles)
+        doc = parse_scene_json(text)
     return _Reader(may_hold_booleans, limits or Limits(), {} if files is None else files).scene(doc)
 
 
@@ -310,7 +379,7 @@ class _Reader:
         if not isinstance(d["base64"], str):
             raise SceneError(f"{path}.base64: expected a string, got {_kind(d['base64'])}")
         try:
-            raw = base64.b64decode(d["base64"], validate=True)
+            raw = _strict_b64decode(d["base64"])
         except (binascii.Error, ValueError):
             raise SceneError(f"{path}.base64: not valid base64") from None
         item = np.dtype(dtype).newbyteorder("<")
@@ -537,7 +606,7 @@ class _Reader:
         self.count_triangles(primitive_triangle_count(kind, values), path)
         key = (code, tuple(values))
         if key not in cache:
-            cache[key] = primitive_mesh(code, values)
+            cache[key] = sphere_mesh(code, values, cache) if kind == "sphere" else primitive_mesh(code, values)
         return cache[key]
 
     def transform(self, value: Any, path: str) -> np.ndarray:
@@ -599,7 +668,7 @@ class _Reader:
 
 
 def _mul3(a, b):
-    return [[sum(a[i][k] * b[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+    return [[0.0 + a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j] for j in range(3)] for i in range(3)]
 
 
 def _det3(m) -> float:
@@ -627,6 +696,19 @@ def primitive_triangle_count(kind: str, params) -> int:
     if kind == "sphere":
         return 2 * int(params[1]) * (int(params[2]) - 1)
     return {"cube": 12, "pyramid": 6, "plane": 2}[kind]
+
+
+def sphere_mesh(code: int, params, cache: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The core's sphere: it places each vertex at radius times its unit normal, so the
+    unit sphere scaled gives the same bits, and 200 radii cost one build, not 200."""
+    radius, segments, rings = params
+    key = ("unit sphere", segments, rings)
+    if key not in cache:
+        cache[key] = primitive_mesh(code, (1.0, segments, rings))
+    _, triangles, normals = cache[key]
+    positions = radius * normals
+    positions.flags.writeable = False
+    return positions, triangles, normals
 
 
 def primitive_mesh(code: int, params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,0 +1,164 @@
+// Reading scenes: the arrays of rows of three numbers in a scene's JSON text, parsed
+// in one pass, so that the binding's JSON parser sees only the rest (zr_json_find_rows).
+#include "status.hpp"
+
+#include <charconv>
+#include <cstring>
+
+namespace zr {
+
+namespace {
+
+bool is_space(char c) { return c == ' ' || c == '\t' || c == '\n' || c == '\r'; }
+bool is_digit(char c) { return c >= '0' && c <= '9'; }
+
+// One array's rows into the value slots; false (nothing kept) when it is not exactly
+// [[n, n, n], ...] of numbers that Python's json gives as int64 or double.
+class RowsParser {
+  public:
+    RowsParser(const char *text, const char *end, uint64_t *slot, uint64_t capacity)
+        : p_(text), end_(end), slot_(slot), capacity_(capacity) {}
+
+    bool parse(uint64_t &rows, bool &integers) {
+        if (!take('[')) return false;
+        rows = 0;
+        do {
+            if (!take('[')) return false;
+            for (int k = 0; k < 3; ++k)
+                if ((k > 0 && !take(',')) || !number()) return false;
+            if (!take(']')) return false;
+            rows++;
+        } while (take(','));
+        integers = integers_;
+        return take(']');
+    }
+    const char *position() const { return p_; }
+
+  private:
+    bool take(char c) {
+        while (p_ < end_ && is_space(*p_)) ++p_;
+        if (p_ == end_ || *p_ != c) return false;
+        ++p_;
+        return true;
+    }
+
+    // -?(0|[1-9][0-9]*)(\.[0-9]+)?([eE][+-]?[0-9]+)?
+    bool number() {
+        while (p_ < end_ && is_space(*p_)) ++p_;
+        const char *start = p_, *q = p_;
+        if (q < end_ && *q == '-') ++q;
+        if (q == end_ || !is_digit(*q)) return false;
+        if (*q == '0') ++q;
+        else while (q < end_ && is_digit(*q)) ++q;
+        bool integer = true;
+        if (q < end_ && *q == '.') {
+            integer = false;
+            if (++q == end_ || !is_digit(*q)) return false;
+            while (q < end_ && is_digit(*q)) ++q;
+        }
+        if (q < end_ && (*q == 'e' || *q == 'E')) {
+            integer = false;
+            if (++q < end_ && (*q == '+' || *q == '-')) ++q;
+            if (q == end_ || !is_digit(*q)) return false;
+            while (q < end_ && is_digit(*q)) ++q;
+        }
+        if (count_ == capacity_) return false;
+        p_ = q;
+        if (integer) {
+            int64_t i;
+            auto r = std::from_chars(start, q, i);
+            if (r.ec == std::errc() && r.ptr == q) {
+                if (integers_) return store(i);
+                return store(double(i));  // as numpy makes a mixed list: float(int), "-0" is +0.0
+            }
+            uint64_t u;  // numpy takes an int beyond int64 into a float array if it fits uint64
+            auto ru = std::from_chars(start, q, u);
+            if (integers_ || ru.ec != std::errc() || ru.ptr != q) return false;  // else Python's own
+            return store(double(u));
+        }
+        if (integers_) to_doubles();
+        double v;
+        auto r = std::from_chars(start, q, v);
+        if (r.ec != std::errc() || r.ptr != q) return false;  // overflow or underflow: Python's float
+        return store(v);
+    }
+
+    template <class T>
+    bool store(T v) {
+        std::memcpy(&slot_[count_++], &v, sizeof v);
+        return true;
+    }
+
+    // A non-integer after integers: the array is float64, as numpy makes a mixed list.
+    void to_doubles() {
+        integers_ = false;
+        for (uint64_t i = 0; i < count_; ++i) {
+            int64_t v;
+            std::memcpy(&v, &slot_[i], sizeof v);
+            double d = double(v);  // round to nearest even, as Python's float(int)
+            std::memcpy(&slot_[i], &d, sizeof d);
+        }
+    }
+
+    const char *p_, *end_;
+    uint64_t *slot_, capacity_, count_ = 0;
+    bool integers_ = true;
+};
+
+// Past the string that starts at p (its opening quote); end when it is unterminated.
+// memchr finds each candidate quote (base64 strings run to megabytes); a quote after
+// an odd number of backslashes is escaped.
+const char *skip_string(const char *p, const char *end) {
+    for (++p; p < end;) {
+        const char *quote = static_cast<const char *>(std::memchr(p, '"', size_t(end - p)));
+        if (!quote) return end;
+        const char *b = quote;
+        while (b > p && b[-1] == '\\') --b;
+        if ((quote - b) % 2 == 0) return quote + 1;
+        p = quote + 1;
+    }
+    return end;
+}
+
+}  // namespace
+
+}  // namespace zr
+
+extern "C" int32_t zr_json_find_rows(const char *text, uint64_t length, uint64_t min_rows,
+                                     zr_json_rows *arrays, uint64_t max_arrays, uint64_t *n_arrays,
+                                     void *values, uint64_t max_values, zr_error *err) {
+    return zr::guarded(err, [&] {
+        if (!n_arrays || (length && !text) || (max_arrays && !arrays) || (max_values && !values))
+            throw zr::Invalid("text, arrays, n_arrays, values: NULL");
+        *n_arrays = 0;
+        uint64_t *slots = static_cast<uint64_t *>(values), used = 0;
+        const char *p = text, *end = text + length;
+        while (p < end && *n_arrays < max_arrays) {
+            if (*p == '"') {
+                p = zr::skip_string(p, end);
+                continue;
+            }
+            if (*p != '[') {
+                ++p;
+                continue;
+            }
+            const char *q = p + 1;  // only [[ opens a candidate: an array of arrays
+            while (q < end && zr::is_space(*q)) ++q;
+            if (q == end || *q != '[') {
+                ++p;
+                continue;
+            }
+            zr::RowsParser rows(p, end, slots + used, max_values - used);
+            uint64_t n = 0;
+            bool integers = false;
+            if (rows.parse(n, integers) && n >= min_rows) {
+                arrays[*n_arrays] = {uint64_t(p - text), uint64_t(rows.position() - text), n, used, integers ? 1 : 0};
+                ++*n_arrays;
+                used += 3 * n;
+                p = rows.position();
+            } else {
+                p = q;  // not one: look inside it (a list of such arrays, say)
+            }
+        }
+    });
+}

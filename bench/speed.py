@@ -2,13 +2,15 @@
 
     python -m bench.speed [--reps N] [--quick] [--out DIR]
 
-Needs the `speed` extra (moderngl) and Debian's libegl1, libegl-mesa0, libgl1-mesa-dri.
-For each scene it alternates zraster (the core's frame: a loaded Scene rendered to RGB8,
-all cores) and llvmpipe (one draw of the same triangles with a GLSL shader of the scene
-format's lighting, float color + depth, readback included), repeats, and prints medians
-and ratios; then a cold first frame of each in a fresh process, zraster's thread scaling,
-and POST /render end to end over real HTTP. With --out it writes DIR/performance.md and
-DIR/images/speed.png (time against triangles and against pixels, log-log).
+Needs the `speed` extra (moderngl) and Debian's libegl1, libegl-mesa0, libgl1-mesa-dri
+(`scripts/install-system-deps.sh speed`). For each scene it alternates zraster (the core's
+frame: a loaded Scene rendered to RGB8, all cores) and llvmpipe (one draw of the same
+triangles with a GLSL shader of the scene format's lighting, float color + depth, readback
+included), repeats, and prints medians and ratios. Then: a cold first frame of each in a
+fresh process; 1 against 2 threads; each SIMD path; time and memory per stage; POST
+/render end to end over real HTTP, with the scene as sent by a client (primitives, JSON
+lists, base64 arrays); PNG levels at 1080p; an empty 1080p frame against a memset. With
+--out it writes DIR/performance.md and DIR/images/speed.png (log-log).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -106,8 +109,8 @@ void main() {
 """
 
 
-def _world_arrays(doc: dict):
-    """Positions, normals and per-vertex material of every object, in world space."""
+def gl_inputs(doc: dict) -> dict:
+    """What llvmpipe is given: world-space vertex and index arrays, camera and lights."""
     scene = zraster.load(doc)
     parts, index, offset = [], [], 0
     for o in scene.objects:
@@ -126,51 +129,52 @@ def _world_arrays(doc: dict):
         parts.append(np.hstack([p, n, per]))
         index.append(o.triangles.astype(np.uint32) + offset)
         offset += len(p)
-    return scene, np.vstack(parts).astype("f4"), np.vstack(index).astype("u4")
+    cam = scene.camera
+    W, H = scene.width, scene.height
+    vp = reference.perspective(cam.fov_y_deg, W / H, cam.near, cam.far) @ reference.look_at(
+        np.array(cam.eye), np.array(cam.target), np.array(cam.up))
+    where, intensity = [], []
+    for light in scene.lights:
+        if light.type == "directional":
+            where.append((*(-np.asarray(light.direction) / np.linalg.norm(light.direction)), 0.0))
+        else:
+            where.append((*light.position, 1.0))
+        intensity.append(tuple(light.intensity))
+    return {"vertices": np.vstack(parts).astype("f4"), "index": np.vstack(index).astype("u4"), "size": np.array([W, H]),
+            "view_proj": vp.T.astype("f4"), "eye": np.array(cam.eye), "ambient": np.array(scene.ambient),
+            "background": np.array(scene.background), "where": np.array(where, "f4").reshape(-1, 4),
+            "intensity": np.array(intensity, "f4").reshape(-1, 3)}
 
 
 class Llvmpipe:
-    def __init__(self, doc: dict):
+    def __init__(self, gl: dict):
         import moderngl
         self.ctx = moderngl.create_standalone_context(backend="egl")
-        scene, vertices, index = _world_arrays(doc)
-        self.scene = scene
         self.program = self.ctx.program(vertex_shader=VERTEX, fragment_shader=FRAGMENT)
-        vbo = self.ctx.buffer(vertices.tobytes())
-        ibo = self.ctx.buffer(index.tobytes())
+        vbo = self.ctx.buffer(gl["vertices"].tobytes())
+        ibo = self.ctx.buffer(gl["index"].tobytes())
         self.vao = self.ctx.vertex_array(self.program, [(vbo, "3f 3f 3f 4f", "in_pos", "in_normal", "in_color", "in_k")],
                                          index_buffer=ibo)
-        W, H = scene.width, scene.height
-        self.fbo = self.ctx.framebuffer(color_attachments=[self.ctx.texture((W, H), 4, dtype="f4")],
-                                        depth_attachment=self.ctx.depth_texture((W, H)))
-        cam = scene.camera
-        vp = reference.perspective(cam.fov_y_deg, W / H, cam.near, cam.far) @ reference.look_at(
-            np.array(cam.eye), np.array(cam.target), np.array(cam.up))
-        self.program["view_proj"].write(vp.T.astype("f4").tobytes())
-        self.program["eye"].value = tuple(cam.eye)
-        self.program["ambient"].value = tuple(scene.ambient)
-        where, inten = [], []
-        for l in scene.lights:
-            if l.type == "directional":
-                d = -np.asarray(l.direction) / np.linalg.norm(l.direction)
-                where.append((*d, 0.0))
-            else:
-                where.append((*l.position, 1.0))
-            inten.append(tuple(l.intensity))
-        self.program["n_lights"].value = len(where)
-        if where:
-            self.program["light_where"].write(np.array(where + [(0, 0, 0, 0)] * (8 - len(where)), "f4").tobytes())
-            self.program["light_intensity"].write(np.array(inten + [(0, 0, 0)] * (8 - len(inten)), "f4").tobytes())
+        self.W, self.H = (int(v) for v in gl["size"])
+        self.background = tuple(gl["background"])
+        self.fbo = self.ctx.framebuffer(color_attachments=[self.ctx.texture((self.W, self.H), 4, dtype="f4")],
+                                        depth_attachment=self.ctx.depth_texture((self.W, self.H)))
+        self.program["view_proj"].write(gl["view_proj"].tobytes())
+        self.program["eye"].value = tuple(gl["eye"])
+        self.program["ambient"].value = tuple(gl["ambient"])
+        n = len(gl["where"])
+        self.program["n_lights"].value = n
+        if n:
+            self.program["light_where"].write(np.vstack([gl["where"], np.zeros((8 - n, 4), "f4")]).tobytes())
+            self.program["light_intensity"].write(np.vstack([gl["intensity"], np.zeros((8 - n, 3), "f4")]).tobytes())
         self.ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
 
     def frame(self) -> np.ndarray:
         self.fbo.use()
-        bg = self.scene.background
-        self.fbo.clear(*bg, 1.0, depth=1.0)
+        self.fbo.clear(*self.background, 1.0, depth=1.0)
         self.vao.render()
         data = self.fbo.read(components=3, dtype="f4")
-        W, H = self.scene.width, self.scene.height
-        return np.frombuffer(data, "f4").reshape(H, W, 3)[::-1]
+        return np.frombuffer(data, "f4").reshape(self.H, self.W, 3)[::-1]
 
 
 # ---- measurements -------------------------------------------------------------------
@@ -184,21 +188,28 @@ def _median(f, reps: int) -> float:
     return statistics.median(times)
 
 
+# A cold start in a fresh process, from the same point for both: Python and numpy are up
+# and the scene is in memory, as zraster's document (base64 arrays, so that JSON number
+# parsing is not counted) or as llvmpipe's arrays. Timed: importing the renderer, then
+# setting up and drawing one frame.
 COLD_ZRASTER = """
 import json, sys, time
-t = time.perf_counter()
-import numpy as np, zraster
+import numpy as np
 doc = json.load(open(sys.argv[1]))
+t = time.perf_counter()
+import zraster
 zraster.render(doc)
 print(time.perf_counter() - t)
 """
 
 COLD_LLVMPIPE = """
-import json, sys, time
-t = time.perf_counter()
+import sys, time
+import numpy as np
 sys.path.insert(0, sys.argv[2])
-from bench.speed import Llvmpipe
-Llvmpipe(json.load(open(sys.argv[1]))).frame()
+gl = dict(np.load(sys.argv[1]))
+import bench.speed as speed  # the shaders; moderngl is imported by Llvmpipe, timed
+t = time.perf_counter()
+speed.Llvmpipe(gl).frame()
 print(time.perf_counter() - t)
 """
 
@@ -225,20 +236,75 @@ def _jsonable(doc: dict, binary: bool = False) -> dict:
     return conv(doc)
 
 
+def as_meshes(doc: dict) -> dict:
+    """The scene with every primitive written out as a mesh, as a client without them sends it."""
+    scene = zraster.load(doc)
+    objects = []
+    for source, o in zip(doc["objects"], scene.objects):
+        mesh = {"positions": o.positions, "triangles": o.triangles}
+        if o.normals is not None:
+            mesh["normals"] = o.normals
+        objects.append({"mesh": mesh, "transform": o.matrix.tolist(), "material": source.get("material", {})})
+    return dict(doc, objects=objects)
+
+
+def bodies(original: dict) -> dict:
+    """The request bodies a client may send for the scene."""
+    out = {}
+    if any("primitive" in o for o in original["objects"]):
+        out["primitives"] = json.dumps(_jsonable(original)).encode()
+        original = as_meshes(original)
+    out["JSON lists"] = json.dumps(_jsonable(original)).encode()
+    out["base64 arrays"] = json.dumps(_jsonable(original, binary=True)).encode()
+    return out
+
+
+def stages(body: bytes) -> dict:
+    """Seconds and memory per stage of one render, in process: parse + validate, the core's
+    stages (from its stats), PNG encoding. Times come from a run without tracing (tracemalloc
+    slows Python several times); memory from a second, traced run: what each Python stage
+    allocated beyond what it started with, at its peak, and what the core's arrays held
+    (stats.memory_*)."""
+    import tracemalloc
+
+    def timed(f):
+        t = time.perf_counter()
+        out = f()
+        return out, time.perf_counter() - t
+
+    def traced(f):
+        base = tracemalloc.get_traced_memory()[0]
+        tracemalloc.reset_peak()
+        f()
+        return tracemalloc.get_traced_memory()[1] - base
+
+    scene, parse = timed(lambda: zraster.load(body))
+    result = zraster.render_result(scene)
+    _, encode = timed(lambda: zraster.encode(result.image, "png"))
+    tracemalloc.start()
+    parse_mb = traced(lambda: zraster.load(body))
+    encode_mb = traced(lambda: zraster.encode(result.image, "png"))
+    tracemalloc.stop()
+    s = result.stats
+    return {"parse + validate": (parse, parse_mb), "transform": (s.seconds_setup, None),
+            "cull, clip, setup, bin": (s.seconds_cull_clip, s.memory_geometry), "raster + depth": (s.seconds_raster, None),
+            "shade": (s.seconds_shade, s.memory_bands), "resolve": (s.seconds_resolve, None),
+            "encode PNG": (encode, encode_mb)}
+
+
 def measure(quick: bool, reps: int) -> dict:
     import httpx
-    results = {"scenes": [], "scaling": [], "end_to_end": []}
+    results = {"scenes": [], "scaling": [], "simd": [], "stages": [], "end_to_end": []}
     from bench.server import start_server
-    proc, url = start_server("--max-side", "4096", "--max-triangles", "2000000")
+    proc, url = start_server("--max-side", "4096", "--max-triangles", "2000000", "--max-body-bytes", str(1 << 30))
     client = httpx.Client(timeout=120)  # one kept-alive connection, as a real client would use
     try:
         for name, original in scenes(quick).items():
             doc = _jsonable(original)
-            body = json.dumps(doc).encode()
-            binary_body = json.dumps(_jsonable(original, binary=True)).encode()
-            t = time.perf_counter(); json.loads(body); parse = time.perf_counter() - t
+            t = time.perf_counter(); json.loads(json.dumps(doc)); parse = time.perf_counter() - t
             scene = zraster.load(doc)
-            gl = Llvmpipe(doc)
+            gl_in = gl_inputs(doc)
+            gl = Llvmpipe(gl_in)
             zraster.render(scene), gl.frame()  # warm both
             z_times, g_times = [], []
             for _ in range(reps):  # alternating
@@ -247,36 +313,52 @@ def measure(quick: bool, reps: int) -> dict:
             z, g = statistics.median(z_times), statistics.median(g_times)
             img_z = zraster.render_result(scene, linear=True).linear
             agree = float(np.mean(np.abs(np.clip(img_z, 0, 1) - np.clip(gl.frame(), 0, 1))))
-            with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
-                json.dump(doc, f)
-            cold_z = statistics.median(_cold(COLD_ZRASTER, f.name) for _ in range(3))
-            cold_g = statistics.median(_cold(COLD_LLVMPIPE, f.name) for _ in range(3))
-            def post(data):
-                return _median(lambda: client.post(url + "/render", content=data,
-                                                   headers={"content-type": "application/json"}), max(3, reps // 2))
-            e2e = post(body)
-            e2e_binary = post(binary_body) if binary_body != body else None
-            os.unlink(f.name)
-            one = _median(lambda: zraster.render(scene, threads=1), max(3, reps // 2))
-            two = _median(lambda: zraster.render(scene, threads=2), max(3, reps // 2))
+            del gl
+            with tempfile.TemporaryDirectory() as tmp:
+                with open(os.path.join(tmp, "scene.json"), "w") as f:
+                    json.dump(_jsonable(original, binary=True), f)
+                np.savez(os.path.join(tmp, "gl.npz"), **gl_in)
+                cold_z = statistics.median(_cold(COLD_ZRASTER, os.path.join(tmp, "scene.json")) for _ in range(5))
+                cold_g = statistics.median(_cold(COLD_LLVMPIPE, os.path.join(tmp, "gl.npz")) for _ in range(5))
+            n = max(3, reps // 2)
             results["scenes"].append({"scene": name, "triangles": scene.triangle_count,
                                       "pixels": scene.width * scene.height, "zraster": z, "llvmpipe": g,
                                       "cold_zraster": cold_z, "cold_llvmpipe": cold_g, "json_load": parse,
                                       "mean_abs_difference": agree})
-            results["scaling"].append({"scene": name, "one": one, "two": two})
-            results["end_to_end"].append({"scene": name, "post_render": e2e, "post_render_binary": e2e_binary, "core": z,
-                                          "json_bytes": len(body), "binary_bytes": len(binary_body)})
-            del gl
+            results["scaling"].append({"scene": name, "one": _median(lambda: zraster.render(scene, threads=1), n),
+                                       "two": _median(lambda: zraster.render(scene, threads=2), n)})
+            paths = {}
+            for simd in ("baseline", "avx2", "avx512"):
+                try:
+                    zraster.render_result(scene, simd=simd)
+                except zraster.SceneError:
+                    continue  # this CPU has no such instructions
+                paths[simd] = _median(lambda: zraster.render_result(scene, simd=simd), n)
+            results["simd"].append({"scene": name, "paths": paths})
+            for form, body in bodies(original).items():
+                for query in ("", "?compression=0") if form == "primitives" else ("",):
+                    def post():
+                        r = client.post(url + "/render" + query, content=body, headers={"content-type": "application/json"})
+                        assert r.status_code == 200, r.text[:300]
+                    results["end_to_end"].append({"scene": name, "body": form + (" " + query if query else ""),
+                                                  "bytes": len(body), "core": z, "post_render": _median(post, n)})
+                if scene.triangle_count >= 100_000:
+                    results["stages"].append({"scene": name, "body": form, "stages": stages(body)})
     finally:
         client.close()
         proc.terminate()
         proc.wait(10)
+    results["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     def floor():  # write an RGBA8 and a float depth 1080p buffer once
         np.empty((1080, 1920, 4), np.uint8).fill(0)
         np.empty((1080, 1920), np.float32).fill(1)
     results["memset_1080p"] = _median(floor, 9)
     empty = zraster.load({"width": 1920, "height": 1080})
     results["empty_1080p"] = _median(lambda: zraster.render(empty), 9)
+    image = zraster.render(scenes(False)["200 spheres scattered in depth (400k, 1920x1080)"]) if not quick else \
+        zraster.render(next(iter(scenes(True).values())))
+    results["png"] = [(level, _median(lambda: zraster.encode(image, "png", compression=level), n),
+                       len(zraster.encode(image, "png", compression=level))) for level in (0, 1, 2, 3, 6, 9)]
     results["sweeps"] = sweeps(quick, max(3, reps // 2))
     return results
 
@@ -287,16 +369,22 @@ def sweeps(quick: bool, reps: int) -> dict:
     for n in ((2, 20, 100) if quick else (2, 7, 22, 71, 224, 707)):
         doc = _jsonable(wavy(n, 512, 512))
         scene = zraster.load(doc)
-        gl = Llvmpipe(doc)
+        gl = Llvmpipe(gl_inputs(doc))
         gl.frame()
         out["triangles"].append((scene.triangle_count, _median(lambda: zraster.render(scene), reps), _median(gl.frame, reps)))
+        del gl
     for side in ((64, 128, 256) if quick else (256, 512, 1024, 2048, 4096)):
         doc = spheres(3, side, side, 0)
         scene = zraster.load(doc)
-        gl = Llvmpipe(doc)
+        gl = Llvmpipe(gl_inputs(doc))
         gl.frame()
         out["pixels"].append((side * side, _median(lambda: zraster.render(scene), reps), _median(gl.frame, reps)))
+        del gl
     return out
+
+
+def _mb(n) -> str:
+    return "" if n is None else f"{n / 1e6:.1f}"
 
 
 def report(r: dict) -> str:
@@ -308,18 +396,30 @@ def report(r: dict) -> str:
                      f"{s['cold_zraster'] / s['cold_llvmpipe']:.2f} | {s['json_load'] * 1e3:.0f} | {s['mean_abs_difference']:.4f} |")
     lines += ["", "| scene | 1 thread ms | 2 threads ms | speed-up |", "| --- | ---: | ---: | ---: |"]
     lines += [f"| {s['scene']} | {s['one'] * 1e3:.1f} | {s['two'] * 1e3:.1f} | {s['one'] / s['two']:.2f} |" for s in r["scaling"]]
-    lines += ["", "| scene | body | POST /render (JSON in, PNG out) ms | core frame ms | ratio |",
-              "| --- | --- | ---: | ---: | ---: |"]
+    names = ["baseline", "avx2", "avx512"]
+    lines += ["", "| scene | " + " | ".join(f"{p} ms" for p in names) + " |", "| --- |" + " ---: |" * len(names)]
+    for s in r["simd"]:
+        lines.append(f"| {s['scene']} | " + " | ".join(f"{s['paths'][p] * 1e3:.1f}" if p in s["paths"] else "n/a"
+                                                      for p in names) + " |")
+    lines += ["", "POST /render over one kept-alive HTTP connection to `zraster serve`: the scene as a client sends it "
+                  "(primitives, or written out as meshes in JSON lists or base64 arrays), PNG at the default zlib "
+                  "level 1 unless `?compression=0` (stored: ~10x the bytes).",
+              "", "| scene | body | size MB | POST /render (JSON in, PNG out) ms | core frame ms | ratio |",
+              "| --- | --- | ---: | ---: | ---: | ---: |"]
     for s in r["end_to_end"]:
-        lines.append(f"| {s['scene']} | JSON lists, {s['json_bytes'] / 1e6:.1f} MB | {s['post_render'] * 1e3:.0f} | "
+        lines.append(f"| {s['scene']} | {s['body']} | {s['bytes'] / 1e6:.1f} | {s['post_render'] * 1e3:.0f} | "
                      f"{s['core'] * 1e3:.1f} | {s['post_render'] / s['core']:.1f} |")
-        if s["post_render_binary"] is not None:
-            lines.append(f"| {s['scene']} | base64 arrays, {s['binary_bytes'] / 1e6:.1f} MB | {s['post_render_binary'] * 1e3:.0f} | "
-                         f"{s['core'] * 1e3:.1f} | {s['post_render_binary'] / s['core']:.1f} |")
+    for s in r["stages"]:
+        lines += ["", f"Stages of {s['scene']}, sent as {s['body']} (in process, one render):", "",
+                  "| stage | ms | memory MB |", "| --- | ---: | ---: |"]
+        lines += [f"| {stage} | {sec * 1e3:.1f} | {_mb(mem)} |" for stage, (sec, mem) in s["stages"].items()]
+    lines += ["", f"Peak resident memory of the benchmark process: {r['peak_rss_mb']:.0f} MB.",
+              "", "PNG of the 1080p frame by OpenImageIO, zlib level against time and size (the service's default is 1):",
+              "", "| level | ms | kB |", "| ---: | ---: | ---: |"]
+    lines += [f"| {level} | {sec * 1e3:.1f} | {size / 1e3:.0f} |" for level, sec, size in r["png"]]
     lines += ["", f"Empty 1920x1080 scene: {r['empty_1080p'] * 1e3:.2f} ms; allocating and zeroing an RGBA8 + float "
                   f"depth 1080p buffer (numpy): {r['memset_1080p'] * 1e3:.2f} ms; ratio {r['empty_1080p'] / r['memset_1080p']:.1f}."]
     return "\n".join(lines)
-
 
 def plot(r: dict, path: Path) -> None:
     import matplotlib
@@ -360,7 +460,9 @@ def main(argv: list[str]) -> int:
             "llvmpipe draws the same world-space triangles with back-face culling and a GLSL shader of the scene "
             "format's Blinn-Phong lighting into a float color + depth framebuffer, readback included; zraster renders "
             "the loaded Scene to 8-bit RGB on all cores. 'mean abs diff' compares the two images (linear, clamped) "
-            "as a check that both drew the same thing.\n\n"
+            "as a check that both drew the same thing. A cold start is a fresh process with Python and numpy up and "
+            "the scene in memory (zraster: the document with base64 arrays; llvmpipe: its vertex arrays), timed "
+            "from importing the renderer to the first frame.\n\n"
             f"![time against triangles and pixels](images/speed.png)\n\n{text}\n")
         print(f"wrote {args.out / 'performance.md'}")
     return 0

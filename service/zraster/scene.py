@@ -14,7 +14,6 @@ import json
 import math
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
@@ -224,13 +223,14 @@ def load(doc: Any, limits: Limits | None = None, files: Mapping[str, bytes] | No
     elif isinstance(doc, str) and doc.lstrip().startswith("{"):
         text = doc
     elif isinstance(doc, (str, os.PathLike)):
-        path = Path(doc)
+        path = os.fspath(doc)
         try:
-            text = path.read_bytes()
+            with open(path, "rb") as f:
+                text = f.read()
         except OSError as e:
             raise SceneError(f"scene: cannot read {path}: {e.strerror}") from None
         if files is None:
-            files = _Folder(path.parent)
+            files = _Folder(os.path.dirname(path))
     # JSON text holds a boolean only if it spells one: then arrays are walked to find it.
     # A big text's big arrays arrive as numpy arrays, the rest is small: walk it always.
     may_hold_booleans = True
@@ -245,14 +245,15 @@ def load(doc: Any, limits: Limits | None = None, files: Mapping[str, bytes] | No
 class _Folder(Mapping):
     """Mesh files beside a scene file (the CLI's and Python's case, never the service's)."""
 
-    def __init__(self, root: Path):
+    def __init__(self, root: str):
         self.root = root
 
     def __getitem__(self, name: str) -> bytes:
         try:
-            return (self.root / name).read_bytes()
+            with open(os.path.join(self.root, name), "rb") as f:
+                return f.read()
         except OSError as e:
-            raise KeyError(f"{self.root / name}: {e.strerror}") from None
+            raise KeyError(f"{os.path.join(self.root, name)}: {e.strerror}") from None
 
     def __iter__(self):
         return iter(())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import threading
 from dataclasses import dataclass, fields
 
@@ -100,6 +101,11 @@ def _give_back(workspace) -> None:
     with _idle_lock:
         if len(_idle) < _IDLE:
             _idle.append(workspace)
+
+
+# Freed while the core is still loaded: at interpreter exit modules are torn down in no
+# set order, and a workspace freed after the library is unloaded would call into nothing.
+atexit.register(_idle.clear)
 
 
 def _pack(scene: Scene, keep: list, threads: int, cancel: Cancel | None, debug_faces: bool = False,

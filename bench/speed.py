@@ -325,16 +325,22 @@ def measure(quick: bool, reps: int) -> dict:
                                       "pixels": scene.width * scene.height, "zraster": z, "llvmpipe": g,
                                       "cold_zraster": cold_z, "cold_llvmpipe": cold_g, "json_load": parse,
                                       "mean_abs_difference": agree})
-            results["scaling"].append({"scene": name, "one": _median(lambda: zraster.render(scene, threads=1), n),
-                                       "two": _median(lambda: zraster.render(scene, threads=2), n)})
+            ones, twos = [], []
+            for _ in range(reps):  # alternating, as above: drift hits both alike
+                ones.append(_median(lambda: zraster.render(scene, threads=1), 1))
+                twos.append(_median(lambda: zraster.render(scene, threads=2), 1))
+            results["scaling"].append({"scene": name, "one": statistics.median(ones), "two": statistics.median(twos)})
             paths = {}
             for simd in ("baseline", "avx2", "avx512"):
                 try:
                     zraster.render_result(scene, simd=simd)
+                    paths[simd] = []
                 except zraster.SceneError:
-                    continue  # this CPU has no such instructions
-                paths[simd] = _median(lambda: zraster.render_result(scene, simd=simd), n)
-            results["simd"].append({"scene": name, "paths": paths})
+                    pass  # this CPU has no such instructions
+            for _ in range(reps):  # alternating
+                for simd, times in paths.items():
+                    times.append(_median(lambda: zraster.render_result(scene, simd=simd), 1))
+            results["simd"].append({"scene": name, "paths": {k: statistics.median(v) for k, v in paths.items()}})
             for form, body in bodies(original).items():
                 for query in ("", "?compression=0") if form == "primitives" else ("",):
                     def post():

@@ -159,6 +159,7 @@ struct Band {
 struct Arrays {
     BigVector<Vertex> vertices;
     BigVector<dvec3> derived_normal;      // per vertex of an object without normals: its faces' sum
+    BigVector<dvec3> face_cross;          // per triangle of such an object, while it is summed
     BigVector<VertexColor> vertex_color;  // gouraud only, per vertex
     BigVector<uint8_t> kind;              // per triangle of the placed objects: clip.cpp's decision
     BigVector<Triangle> triangles;        // slot t: triangle t of the placed objects; then fans
@@ -166,18 +167,20 @@ struct Arrays {
     BigVector<uint32_t> bin;              // every band's triangles, one band after the other
 
     void swap(Arrays &o) {
-        vertices.swap(o.vertices), derived_normal.swap(o.derived_normal);
+        vertices.swap(o.vertices), derived_normal.swap(o.derived_normal), face_cross.swap(o.face_cross);
         vertex_color.swap(o.vertex_color), kind.swap(o.kind);
         triangles.swap(o.triangles), flat_color.swap(o.flat_color), bin.swap(o.bin);
     }
     size_t capacity_bytes() const {
         return vertices.capacity() * sizeof(Vertex) + derived_normal.capacity() * sizeof(dvec3) +
+               face_cross.capacity() * sizeof(dvec3) +
                vertex_color.capacity() * sizeof(VertexColor) +
                kind.capacity() + triangles.capacity() * sizeof(Triangle) +
                flat_color.capacity() * sizeof(dvec3) + bin.capacity() * sizeof(uint32_t);
     }
     size_t used_bytes() const {
         return vertices.size() * sizeof(Vertex) + derived_normal.size() * sizeof(dvec3) +
+               face_cross.size() * sizeof(dvec3) +
                vertex_color.size() * sizeof(VertexColor) +
                kind.size() + triangles.size() * sizeof(Triangle) +
                flat_color.size() * sizeof(dvec3) + bin.size() * sizeof(uint32_t);

@@ -38,7 +38,8 @@ class Lease {
         Arrays kept;
         kept.swap(frame_);
         if (kept.capacity_bytes() <= ws_->max_bytes) {
-            kept.vertices.clear(), kept.derived_normal.clear(), kept.vertex_color.clear(), kept.kind.clear();
+            kept.vertices.clear(), kept.derived_normal.clear(), kept.face_cross.clear();
+            kept.vertex_color.clear(), kept.kind.clear();
             kept.triangles.clear(), kept.flat_color.clear(), kept.bin.clear();
             ws_->arrays.swap(kept);
         }
@@ -61,10 +62,17 @@ double seconds_since(Clock::time_point &start) {
     return s;
 }
 
+// No early exit in these two: the loops over a mesh then compile to vector instructions.
 bool finite(const double *v, size_t n) {
-    for (size_t i = 0; i < n; ++i)
-        if (!std::isfinite(v[i])) return false;
-    return true;
+    unsigned bad = 0;
+    for (size_t i = 0; i < n; ++i) bad |= v[i] - v[i] != 0;  // inf - inf and NaN are NaN
+    return !bad;
+}
+
+uint32_t largest(const uint32_t *v, size_t n) {
+    uint32_t most = 0;
+    for (size_t i = 0; i < n; ++i) most = std::max(most, v[i]);
+    return most;
 }
 
 void require(bool ok, const std::string &message) {
@@ -110,11 +118,12 @@ void check_object(const zr_object &o, uint64_t i) {
     require(finite(o.positions, 3 * o.n_positions), at + ".positions: values must be finite");
     require(!o.normals || finite(o.normals, 3 * o.n_positions),
             at + ".normals: values must be finite");
-    for (uint64_t t = 0; t < 3 * o.n_triangles; ++t)
-        if (o.triangles[t] >= o.n_positions)  // the message is built only on failure: this loop is hot
-            throw Invalid(at + ".triangles[" + std::to_string(t / 3) + "]: index " +
-                          std::to_string(o.triangles[t]) + " out of range (" +
-                          std::to_string(o.n_positions) + " positions)");
+    if (o.n_triangles && largest(o.triangles, 3 * o.n_triangles) >= o.n_positions)
+        for (uint64_t t = 0;; ++t)  // the first one out of range, for the message
+            if (o.triangles[t] >= o.n_positions)
+                throw Invalid(at + ".triangles[" + std::to_string(t / 3) + "]: index " +
+                              std::to_string(o.triangles[t]) + " out of range (" +
+                              std::to_string(o.n_positions) + " positions)");
     require(finite(o.matrix, 16), at + ".matrix: values must be finite");
     require(o.matrix[12] == 0 && o.matrix[13] == 0 && o.matrix[14] == 0 && o.matrix[15] == 1,
             at + ".matrix: last row must be [0, 0, 0, 1] (affine)");

@@ -80,25 +80,29 @@ bool bounds_outside(const dmat4 &to_clip, const zr_object &o) {
 }
 
 // Area-weighted vertex normals, the sum of the adjacent faces' cross products, into
-// n[i] (packed, not in the vertices: the sums stay in cache). Each worker owns a range
-// of vertices and scans every face, so each sum is taken in face order: the same bits
-// for any number of workers.
-void face_weighted_normals(const Frame &f, const zr_object &o, dvec3 *n) {
+// n[i] (packed, not in the vertices: the sums stay in cache). The cross products first,
+// shared out; then each worker owns a range of vertices and adds the faces of its
+// vertices in face order: the same bits for any number of workers.
+void face_weighted_normals(Frame &f, const zr_object &o, dvec3 *n) {
     const double *p = o.positions;
-    parallel_for(f.threads, o.n_positions, 65536, [&](size_t begin, size_t end) {
-        std::fill(n + begin, n + end, dvec3(0));
-        for (uint64_t t = 0; t < o.n_triangles; ++t) {
+    f.face_cross.resize(o.n_triangles);
+    dvec3 *face = f.face_cross.data();
+    parallel_for(f.threads, o.n_triangles, 65536, [&](size_t begin, size_t end) {
+        for (size_t t = begin; t < end; ++t) {
             const uint32_t *tri = o.triangles + 3 * t;
-            bool mine[3];
-            for (int k = 0; k < 3; ++k) mine[k] = tri[k] >= begin && tri[k] < end;
-            if (!(mine[0] | mine[1] | mine[2])) continue;
             dvec3 a(p[3 * tri[0]], p[3 * tri[0] + 1], p[3 * tri[0] + 2]);
             dvec3 b(p[3 * tri[1]], p[3 * tri[1] + 1], p[3 * tri[1] + 2]);
             dvec3 c(p[3 * tri[2]], p[3 * tri[2] + 1], p[3 * tri[2] + 2]);
-            dvec3 face = glm::cross(b - a, c - a);
-            for (int k = 0; k < 3; ++k)
-                if (mine[k]) n[tri[k]] += face;
+            face[t] = glm::cross(b - a, c - a);
         }
+    });
+    parallel_for(f.threads, o.n_positions, 65536, [&](size_t begin, size_t end) {
+        std::fill(n + begin, n + end, dvec3(0));
+        for (uint64_t t = 0; t < o.n_triangles; ++t)
+            for (int k = 0; k < 3; ++k) {
+                uint32_t v = o.triangles[3 * t + k];
+                if (v >= begin && v < end) n[v] += face[t];
+            }
     });
 }
 

@@ -166,24 +166,19 @@ struct Arrays {
     BigVector<dvec3> flat_color;          // flat only, per triangle slot
     BigVector<uint32_t> bin;              // every band's triangles, one band after the other
 
-    void swap(Arrays &o) {
-        vertices.swap(o.vertices), derived_normal.swap(o.derived_normal), face_cross.swap(o.face_cross);
-        vertex_color.swap(o.vertex_color), kind.swap(o.kind);
-        triangles.swap(o.triangles), flat_color.swap(o.flat_color), bin.swap(o.bin);
+    // Every array, for what is done to all of them.
+    template <class Self, class Visit>
+    static void each(Self &a, Visit visit) {
+        visit(a.vertices), visit(a.derived_normal), visit(a.face_cross), visit(a.vertex_color), visit(a.kind);
+        visit(a.triangles), visit(a.flat_color), visit(a.bin);
     }
-    size_t capacity_bytes() const {
-        return vertices.capacity() * sizeof(Vertex) + derived_normal.capacity() * sizeof(dvec3) +
-               face_cross.capacity() * sizeof(dvec3) +
-               vertex_color.capacity() * sizeof(VertexColor) +
-               kind.capacity() + triangles.capacity() * sizeof(Triangle) +
-               flat_color.capacity() * sizeof(dvec3) + bin.capacity() * sizeof(uint32_t);
-    }
-    size_t used_bytes() const {
-        return vertices.size() * sizeof(Vertex) + derived_normal.size() * sizeof(dvec3) +
-               face_cross.size() * sizeof(dvec3) +
-               vertex_color.size() * sizeof(VertexColor) +
-               kind.size() + triangles.size() * sizeof(Triangle) +
-               flat_color.size() * sizeof(dvec3) + bin.size() * sizeof(uint32_t);
+    void clear() { each(*this, [](auto &v) { v.clear(); }); }  // sizes to 0, memory kept
+    // Bytes of the arrays, each counted by count(array): its size() or its capacity().
+    template <class Count>
+    size_t bytes(Count count) const {
+        size_t total = 0;
+        each(*this, [&](const auto &v) { total += count(v) * sizeof(v[0]); });
+        return total;
     }
 };
 

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <string>
 #include <thread>
+#include <utility>
 
 struct zr_workspace {
     std::atomic<bool> busy{false};
@@ -31,17 +32,15 @@ class Lease {
             ws_ = nullptr;
             throw Invalid("workspace: in use by another render");
         }
-        ws_->arrays.swap(frame_);
+        std::swap(ws_->arrays, frame_);
     }
     ~Lease() {
         if (!ws_) return;
         Arrays kept;
-        kept.swap(frame_);
-        if (kept.capacity_bytes() <= ws_->max_bytes) {
-            kept.vertices.clear(), kept.derived_normal.clear(), kept.face_cross.clear();
-            kept.vertex_color.clear(), kept.kind.clear();
-            kept.triangles.clear(), kept.flat_color.clear(), kept.bin.clear();
-            ws_->arrays.swap(kept);
+        std::swap(kept, frame_);
+        if (kept.bytes([](const auto &v) { return v.capacity(); }) <= ws_->max_bytes) {
+            kept.clear();
+            std::swap(ws_->arrays, kept);
         }
         ws_->busy = false;
     }
@@ -278,7 +277,7 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.stats.seconds_cull_clip = zr::seconds_since(clock);
         f.stats.lighting_evaluations = f.lighting.evaluations;
         f.stats.specular_evaluations = f.lighting.specular;
-        f.stats.memory_geometry = f.used_bytes() + f.bin_start.size() * sizeof(uint64_t);
+        f.stats.memory_geometry = f.bytes([](const auto &v) { return v.size(); }) + f.bin_start.size() * sizeof(uint64_t);
         zr::run_bands(f, *target);
         f.stats.depth_buffer = f.depth_test && f.stats.bands_cleared + 1 < f.bin_start.size() ? 1 : 0;
         f.stats.sample_buffer = f.n > 1 && f.stats.bands_cleared + 1 < f.bin_start.size() ? 1 : 0;

@@ -220,6 +220,20 @@ def _cold(code: str, path: str) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
+def cold_starts(original: dict) -> tuple[float, float]:
+    """Medians of 5 cold first frames of zraster and of llvmpipe, alternating."""
+    with tempfile.TemporaryDirectory() as tmp:
+        scene, arrays = os.path.join(tmp, "scene.json"), os.path.join(tmp, "gl.npz")
+        with open(scene, "w") as f:
+            json.dump(_jsonable(original, binary=True), f)
+        np.savez(arrays, **gl_inputs(_jsonable(original)))
+        z, g = [], []
+        for _ in range(5):
+            z.append(_cold(COLD_ZRASTER, scene))
+            g.append(_cold(COLD_LLVMPIPE, arrays))
+    return statistics.median(z), statistics.median(g)
+
+
 def _jsonable(doc: dict, binary: bool = False) -> dict:
     """numpy arrays as JSON lists, or as the scene format's base64 binary arrays."""
     def conv(x):
@@ -298,6 +312,7 @@ def measure(quick: bool, reps: int) -> dict:
     from bench.server import start_server
     proc, url = start_server("--max-side", "4096", "--max-triangles", "2000000", "--max-body-bytes", str(1 << 30))
     client = httpx.Client(timeout=120)  # one kept-alive connection, as a real client would use
+    cold = {name: cold_starts(original) for name, original in scenes(quick).items()}  # before this process grows
     try:
         for name, original in scenes(quick).items():
             doc = _jsonable(original)
@@ -314,12 +329,7 @@ def measure(quick: bool, reps: int) -> dict:
             img_z = zraster.render_result(scene, linear=True).linear
             agree = float(np.mean(np.abs(np.clip(img_z, 0, 1) - np.clip(gl.frame(), 0, 1))))
             del gl
-            with tempfile.TemporaryDirectory() as tmp:
-                with open(os.path.join(tmp, "scene.json"), "w") as f:
-                    json.dump(_jsonable(original, binary=True), f)
-                np.savez(os.path.join(tmp, "gl.npz"), **gl_in)
-                cold_z = statistics.median(_cold(COLD_ZRASTER, os.path.join(tmp, "scene.json")) for _ in range(5))
-                cold_g = statistics.median(_cold(COLD_LLVMPIPE, os.path.join(tmp, "gl.npz")) for _ in range(5))
+            cold_z, cold_g = cold[name]
             n = max(3, reps // 2)
             results["scenes"].append({"scene": name, "triangles": scene.triangle_count,
                                       "pixels": scene.width * scene.height, "zraster": z, "llvmpipe": g,

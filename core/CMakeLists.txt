@@ -18,7 +18,7 @@ set(ZR_SOURCES
   src/color.cpp       # color models
   src/primitives.cpp  # cube, sphere, pyramid, plane
   src/render.cpp      # zr_render: checks and the stage order
-  src/json_rows.cpp   # the big number arrays of a scene's JSON text
+  src/scene_text.cpp  # a scene's big JSON number arrays and base64 arrays, read fast
 )
 list(TRANSFORM ZR_SOURCES PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 add_library(zraster SHARED ${ZR_SOURCES})

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import base64
+import binascii
 import json
 import os
 import re
@@ -240,6 +242,35 @@ def test_the_fast_json_path_takes_the_big_arrays_of_a_real_scene():
     np.testing.assert_array_equal(found[1][2], triangles)
     scene = zraster.load(text.replace(b'"objects"', b'"width": 64, "height": 48, "objects"') + b" " * (1 << 16))
     np.testing.assert_array_equal(scene.objects[0].positions, positions)
+
+
+@settings(max_examples=EXAMPLES * 8, deadline=None, derandomize=os.environ.get("ZRASTER_STRESS_RANDOM") is None)
+@given(st.one_of(st.binary(max_size=64).map(lambda b: base64.b64encode(b).decode()),
+                 st.text(alphabet="ABCDab01+/=\n -_*", max_size=24)))
+def test_base64_is_decoded_exactly_as_python_does(text):
+    from zraster.scene import _strict_b64decode
+    try:
+        expected = base64.b64decode(text, validate=True)
+    except (binascii.Error, ValueError):
+        with pytest.raises((binascii.Error, ValueError)):
+            _strict_b64decode(text)
+        return
+    assert bytes(_strict_b64decode(text)) == expected
+
+
+def test_the_core_takes_canonical_base64_and_refuses_the_rest():
+    ffi, lib = _core.ffi, _core.lib
+
+    def core(text: bytes):
+        out, written = bytearray(len(text)), ffi.new("uint64_t *")
+        status = lib.zr_base64_decode(ffi.from_buffer(text), len(text), ffi.from_buffer(out), len(out), written, ffi.NULL)
+        return bytes(out[:written[0]]) if status == lib.ZR_OK else None
+
+    data = np.random.default_rng(5).integers(0, 256, 3 * 100_000 + 2, dtype=np.uint8).tobytes()
+    assert core(base64.b64encode(data)) == data
+    assert core(b"AB==") == b"\x00" and core(b"AAA=") == b"\x00\x00" and core(b"") == b""
+    for other in (b"AAAA=", b"A===", b"====", b"AA=A", b"AAA", b"AA AA", b"AA\nAA=="):  # Python decides these
+        assert core(other) is None
 
 
 # ---- a cold start -----------------------------------------------------------

@@ -1,6 +1,7 @@
-// libFuzzer target: any bytes are scanned as JSON text, then become a small scene, a
-// primitive and a batch of colors. The core must answer each with a status: never a
-// crash, a hang or undefined behaviour (the fuzz build runs under ASan and UBSan).
+// libFuzzer target: any bytes are scanned as JSON text and decoded as base64, then
+// become a small scene, a primitive and a batch of colors. The core must answer each
+// with a status: never a crash, a hang or undefined behaviour (the fuzz build runs
+// under ASan and UBSan).
 #include "zraster.h"
 
 #include <cstdint>
@@ -63,6 +64,11 @@ void scan_json(const uint8_t *data, size_t size) {
         end = a.end, slots += 3 * a.rows;
     }
     if (slots > values.size()) __builtin_trap();
+    std::vector<uint8_t> bytes(size / 4 * 3 + 1);
+    uint64_t written = 0;
+    int32_t status = zr_base64_decode(reinterpret_cast<const char *>(data), size, bytes.data(), bytes.size(),
+                                      &written, nullptr);
+    if ((status != ZR_OK && status != ZR_INVALID) || written > size / 4 * 3) __builtin_trap();
 }
 
 }  // namespace

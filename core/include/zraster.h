@@ -227,6 +227,13 @@ int32_t zr_json_find_rows(const char *text, uint64_t length, uint64_t min_rows,
                           zr_json_rows *arrays, uint64_t max_arrays, uint64_t *n_arrays,
                           void *values, uint64_t max_values, zr_error *err);
 
+/* Decodes base64 in its canonical form: the RFC 4648 alphabet, length a multiple of
+ * 4, '=' only as the last one or two characters, no whitespace. Any other text is
+ * ZR_INVALID (a binding may then try its own, laxer decoder). out must hold
+ * length / 4 * 3 bytes minus the padding; *written says how many were written. */
+int32_t zr_base64_decode(const char *text, uint64_t length, uint8_t *out, uint64_t capacity,
+                         uint64_t *written, zr_error *err);
+
 /* The built-in primitives, in object space, counter-clockwise from outside. */
 typedef enum zr_primitive {
     ZR_CUBE = 0,    /* p[0] = edge length, centered on the origin */

@@ -116,10 +116,17 @@ class Scene:
 _B64_ALPHABET = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/"
 
 
-def _strict_b64decode(text: str) -> bytes:
-    """base64.b64decode(validate=True), whose check is a regular expression: 0.1 s for
-    20 MB. Here the alphabet is checked by bytes.translate, at memory speed."""
+def _strict_b64decode(text: str) -> bytes | bytearray:
+    """base64.b64decode(validate=True), whose check is a regular expression (0.1 s for
+    20 MB): canonical base64 is decoded by the core at memory speed; any other text by
+    binascii, after the alphabet is checked by bytes.translate."""
     data = text.encode("ascii")  # UnicodeEncodeError is a ValueError
+    ffi, lib = _core.ffi, _core.lib
+    out = bytearray(len(data) // 4 * 3)
+    written, err = ffi.new("uint64_t *"), ffi.new("zr_error *")
+    if lib.zr_base64_decode(ffi.from_buffer(data), len(data), ffi.from_buffer(out), len(out), written, err) == lib.ZR_OK:
+        del out[written[0]:]
+        return out
     body = data.rstrip(b"=")
     if len(data) - len(body) > 2 or body.translate(None, _B64_ALPHABET):
         raise ValueError("not base64")

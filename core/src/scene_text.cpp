@@ -1,7 +1,9 @@
 // Reading scenes: the arrays of rows of three numbers in a scene's JSON text, parsed
-// in one pass, so that the binding's JSON parser sees only the rest (zr_json_find_rows).
+// in one pass, so that the binding's JSON parser sees only the rest (zr_json_find_rows);
+// and the base64 text of the scene format's binary arrays (zr_base64_decode).
 #include "status.hpp"
 
+#include <array>
 #include <charconv>
 #include <cstring>
 
@@ -160,5 +162,51 @@ extern "C" int32_t zr_json_find_rows(const char *text, uint64_t length, uint64_t
                 p = q;  // not one: look inside it (a list of such arrays, say)
             }
         }
+    });
+}
+
+namespace zr {
+
+namespace {
+
+// The 6-bit value of each byte as a base64 character; 64 for any other byte.
+constexpr std::array<uint8_t, 256> base64_values() {
+    const char *alphabet = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    std::array<uint8_t, 256> value{};
+    for (int c = 0; c < 256; ++c) value[size_t(c)] = 64;
+    for (int i = 0; i < 64; ++i) value[uint8_t(alphabet[i])] = uint8_t(i);
+    return value;
+}
+constexpr std::array<uint8_t, 256> kBase64 = base64_values();
+
+}  // namespace
+
+}  // namespace zr
+
+extern "C" int32_t zr_base64_decode(const char *text, uint64_t length, uint8_t *out, uint64_t capacity,
+                                    uint64_t *written, zr_error *err) {
+    return zr::guarded(err, [&] {
+        if (!written || (length && (!text || !out))) throw zr::Invalid("text, out, written: NULL");
+        *written = 0;
+        if (length % 4) throw zr::Invalid("base64: length not a multiple of 4");
+        const unsigned char *p = reinterpret_cast<const unsigned char *>(text);
+        uint64_t padding = length == 0 ? 0 : (p[length - 1] == '=') + (length > 1 && p[length - 1] == '=' && p[length - 2] == '=');
+        uint64_t bytes = length / 4 * 3 - padding;
+        if (bytes > capacity) throw zr::Invalid("base64: out too small");
+        uint64_t o = 0;
+        for (uint64_t i = 0; i < length; i += 4) {
+            const bool last = i + 4 == length;
+            uint32_t v[4];
+            for (int k = 0; k < 4; ++k) {
+                v[k] = zr::kBase64[p[i + k]];
+                if (v[k] == 64 && !(last && p[i + k] == '=' && k >= 4 - int(padding))) throw zr::Invalid("base64: not base64");
+                if (v[k] == 64) v[k] = 0;
+            }
+            uint32_t group = v[0] << 18 | v[1] << 12 | v[2] << 6 | v[3];
+            out[o++] = uint8_t(group >> 16);
+            if (o < bytes) out[o++] = uint8_t(group >> 8);
+            if (o < bytes) out[o++] = uint8_t(group);
+        }
+        *written = o;
     });
 }

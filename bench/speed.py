@@ -426,7 +426,9 @@ def report(r: dict) -> str:
         lines.append(f"| {s['scene']} | {s['body']} | {s['bytes'] / 1e6:.1f} | {s['post_render'] * 1e3:.0f} | "
                      f"{s['core'] * 1e3:.1f} | {s['post_render'] / s['core']:.1f} |")
     for s in r["stages"]:
-        lines += ["", f"Stages of {s['scene']}, sent as {s['body']} (in process, one render):", "",
+        lines += ["", f"Stages of {s['scene']}, sent as {s['body']} (in process, one render; Python memory is what "
+                      "tracemalloc sees allocated, address space included: the fast JSON path reserves 8 bytes per 2 "
+                      "bytes of text and touches only what it fills; OpenImageIO's own buffers are not seen):", "",
                   "| stage | ms | memory MB |", "| --- | ---: | ---: |"]
         lines += [f"| {stage} | {sec * 1e3:.1f} | {_mb(mem)} |" for stage, (sec, mem) in s["stages"].items()]
     lines += ["", f"Peak resident memory of the benchmark process: {r['peak_rss_mb']:.0f} MB.",

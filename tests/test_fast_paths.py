@@ -76,6 +76,27 @@ def test_every_simd_path_gives_the_same_bits(seed, specular, projection, samples
         assert other.stats.specular_evaluations == base.stats.specular_evaluations
 
 
+def test_a_big_mesh_without_normals_is_the_same_on_any_number_of_threads():
+    # Enough vertices that the face-normal sums split between workers, indices shuffled so
+    # that every block of faces reaches into every worker's range.
+    n = 300
+    xs = np.linspace(-1.5, 1.5, n)
+    X, Y = np.meshgrid(xs, xs)
+    positions = np.c_[X.ravel(), Y.ravel(), 0.2 * np.sin(3 * X.ravel()) * np.cos(2 * Y.ravel())]
+    a = (np.arange(n - 1)[None, :] + n * np.arange(n - 1)[:, None]).ravel()
+    triangles = np.concatenate([np.c_[a, a + 1, a + n + 1], np.c_[a, a + n + 1, a + n]])
+    order = np.random.default_rng(7).permutation(len(positions))
+    triangles = np.argsort(order)[triangles]  # the same mesh, its vertices renumbered
+    positions = positions[order]
+    doc = {"width": 160, "height": 120, "ambient": 0.1, "camera": {"eye": [0, -2.5, 2.5]},
+           "lights": [{"type": "point", "position": [2, -2, 3]}],
+           "objects": [{"mesh": {"positions": positions, "triangles": triangles}, "material": {"ks": 0.5, "ns": 30}}]}
+    first = zraster.render_result(doc, linear=True, threads=1)
+    assert first.stats.samples_shaded > 10_000
+    for threads in (2, 3, 5):
+        np.testing.assert_array_equal(zraster.render_result(doc, linear=True, threads=threads).linear, first.linear)
+
+
 def test_the_widest_path_is_the_default_and_unknown_ones_are_refused():
     assert zraster.render_result({"width": 4, "height": 4}).stats.simd == PATHS[-1]
     with pytest.raises(ValueError, match="simd: expected one of auto, baseline, avx2, avx512"):

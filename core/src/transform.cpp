@@ -6,6 +6,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <utility>
+#include <vector>
 
 namespace zr {
 
@@ -81,28 +84,40 @@ bool bounds_outside(const dmat4 &to_clip, const zr_object &o) {
 
 // Area-weighted vertex normals, the sum of the adjacent faces' cross products, into
 // n[i] (packed, not in the vertices: the sums stay in cache). The cross products first,
-// shared out; then each worker owns a range of vertices and adds the faces of its
-// vertices in face order: the same bits for any number of workers.
+// shared out, with the range of vertex indices of each block of faces; then each worker
+// owns a range of vertices and adds the faces of its vertices in face order, skipping the
+// blocks that miss its range: the same bits for any number of workers.
 void face_weighted_normals(Frame &f, const zr_object &o, dvec3 *n) {
+    constexpr uint64_t kBlock = 4096;
     const double *p = o.positions;
+    const uint64_t blocks = (o.n_triangles + kBlock - 1) / kBlock;
     f.face_cross.resize(o.n_triangles);
     dvec3 *face = f.face_cross.data();
-    parallel_for(f.threads, o.n_triangles, 65536, [&](size_t begin, size_t end) {
-        for (size_t t = begin; t < end; ++t) {
-            const uint32_t *tri = o.triangles + 3 * t;
-            dvec3 a(p[3 * tri[0]], p[3 * tri[0] + 1], p[3 * tri[0] + 2]);
-            dvec3 b(p[3 * tri[1]], p[3 * tri[1] + 1], p[3 * tri[1] + 2]);
-            dvec3 c(p[3 * tri[2]], p[3 * tri[2] + 1], p[3 * tri[2] + 2]);
-            face[t] = glm::cross(b - a, c - a);
+    std::vector<std::pair<uint32_t, uint32_t>> range(blocks);  // lowest and highest index in a block
+    parallel_for(f.threads, blocks, 16, [&](size_t b0, size_t b1) {
+        for (size_t b = b0; b < b1; ++b) {
+            uint32_t lo = UINT32_MAX, hi = 0;
+            for (uint64_t t = b * kBlock; t < std::min(o.n_triangles, (b + 1) * kBlock); ++t) {
+                const uint32_t *tri = o.triangles + 3 * t;
+                dvec3 a(p[3 * tri[0]], p[3 * tri[0] + 1], p[3 * tri[0] + 2]);
+                dvec3 v(p[3 * tri[1]], p[3 * tri[1] + 1], p[3 * tri[1] + 2]);
+                dvec3 c(p[3 * tri[2]], p[3 * tri[2] + 1], p[3 * tri[2] + 2]);
+                face[t] = glm::cross(v - a, c - a);
+                lo = std::min({lo, tri[0], tri[1], tri[2]}), hi = std::max({hi, tri[0], tri[1], tri[2]});
+            }
+            range[b] = {lo, hi};
         }
     });
     parallel_for(f.threads, o.n_positions, 65536, [&](size_t begin, size_t end) {
         std::fill(n + begin, n + end, dvec3(0));
-        for (uint64_t t = 0; t < o.n_triangles; ++t)
-            for (int k = 0; k < 3; ++k) {
-                uint32_t v = o.triangles[3 * t + k];
-                if (v >= begin && v < end) n[v] += face[t];
-            }
+        for (uint64_t b = 0; b < blocks; ++b) {
+            if (range[b].second < begin || range[b].first >= end) continue;
+            for (uint64_t t = b * kBlock; t < std::min(o.n_triangles, (b + 1) * kBlock); ++t)
+                for (int k = 0; k < 3; ++k) {
+                    uint32_t v = o.triangles[3 * t + k];
+                    if (v >= begin && v < end) n[v] += face[t];
+                }
+        }
     });
 }
 

@@ -274,11 +274,11 @@ def bodies(original: dict) -> dict:
 
 
 def stages(body: bytes) -> dict:
-    """Seconds and memory per stage of one render, in process: parse + validate, the core's
-    stages (from its stats), PNG encoding. Times come from a run without tracing (tracemalloc
-    slows Python several times); memory from a second, traced run: what each Python stage
-    allocated beyond what it started with, at its peak, and what the core's arrays held
-    (stats.memory_*)."""
+    """Seconds and memory per stage of a render, in process: parse + validate, the core's
+    stages (from its stats), PNG encoding. Times are medians of 5 runs without tracing
+    (tracemalloc slows Python several times); memory comes from one more, traced run: what
+    each Python stage allocated beyond what it started with, at its peak, and what the
+    core's arrays held (stats.memory_*)."""
     import tracemalloc
 
     def timed(f):
@@ -292,18 +292,22 @@ def stages(body: bytes) -> dict:
         f()
         return tracemalloc.get_traced_memory()[1] - base
 
-    scene, parse = timed(lambda: zraster.load(body))
-    result = zraster.render_result(scene)
-    _, encode = timed(lambda: zraster.encode(result.image, "png"))
+    runs = []
+    for _ in range(5):
+        scene, parse = timed(lambda: zraster.load(body))
+        result = zraster.render_result(scene)
+        _, encode = timed(lambda: zraster.encode(result.image, "png"))
+        s = result.stats
+        runs.append((parse, s.seconds_setup, s.seconds_cull_clip, s.seconds_raster, s.seconds_shade,
+                     s.seconds_resolve, encode))
+    parse, setup, cull, raster, shade, resolve, encode = (statistics.median(c) for c in zip(*runs))
     tracemalloc.start()
     parse_mb = traced(lambda: zraster.load(body))
     encode_mb = traced(lambda: zraster.encode(result.image, "png"))
     tracemalloc.stop()
-    s = result.stats
-    return {"parse + validate": (parse, parse_mb), "transform": (s.seconds_setup, None),
-            "cull, clip, setup, bin": (s.seconds_cull_clip, s.memory_geometry), "raster + depth": (s.seconds_raster, None),
-            "shade": (s.seconds_shade, s.memory_bands), "resolve": (s.seconds_resolve, None),
-            "encode PNG": (encode, encode_mb)}
+    return {"parse + validate": (parse, parse_mb), "transform": (setup, None),
+            "cull, clip, setup, bin": (cull, s.memory_geometry), "raster + depth": (raster, None),
+            "shade": (shade, s.memory_bands), "resolve": (resolve, None), "encode PNG": (encode, encode_mb)}
 
 
 def measure(quick: bool, reps: int) -> dict:
@@ -426,7 +430,7 @@ def report(r: dict) -> str:
         lines.append(f"| {s['scene']} | {s['body']} | {s['bytes'] / 1e6:.1f} | {s['post_render'] * 1e3:.0f} | "
                      f"{s['core'] * 1e3:.1f} | {s['post_render'] / s['core']:.1f} |")
     for s in r["stages"]:
-        lines += ["", f"Stages of {s['scene']}, sent as {s['body']} (in process, one render; Python memory is what "
+        lines += ["", f"Stages of {s['scene']}, sent as {s['body']} (in process, medians of 5 renders; Python memory is what "
                       "tracemalloc sees allocated, address space included: the fast JSON path reserves 8 bytes per 2 "
                       "bytes of text and touches only what it fills; OpenImageIO's own buffers are not seen):", "",
                   "| stage | ms | memory MB |", "| --- | ---: | ---: |"]

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <cstring>
 #include <cmath>
 #include <limits>
 
@@ -376,11 +377,13 @@ void clear_band(const Frame &f, const Band &b, const zr_target &target) {
     const uint8_t code[3] = {quantize(f.background.r, srgb), quantize(f.background.g, srgb),
                              quantize(f.background.b, srgb)};
     const size_t first = size_t(b.row0) * size_t(f.width), count = size_t(b.rows) * size_t(f.width);
-    for (size_t p = first; p < first + count; ++p)
-        for (int c = 0; c < 3; ++c) {
-            target.rgb8[3 * p + c] = code[c];
-            if (target.linear) target.linear[3 * p + c] = float(f.background[c]);
-        }
+    uint8_t *rgb = target.rgb8 + 3 * first;
+    for (size_t p = 0; p < size_t(f.width); ++p) std::memcpy(rgb + 3 * p, code, 3);
+    for (int row = 1; row < b.rows; ++row) std::memcpy(rgb + 3 * size_t(row) * size_t(f.width), rgb, 3 * size_t(f.width));
+    if (target.linear) {
+        const float linear[3] = {float(f.background.r), float(f.background.g), float(f.background.b)};
+        for (size_t p = first; p < first + count; ++p) std::memcpy(target.linear + 3 * p, linear, sizeof linear);
+    }
     if (target.depth) std::fill(target.depth + first, target.depth + first + count, std::numeric_limits<double>::infinity());
 }
 

@@ -294,6 +294,14 @@ def test_the_core_takes_canonical_base64_and_refuses_the_rest():
         assert core(other) is None
 
 
+@pytest.mark.parametrize("scale", [(1, 1, 1), (2.5, 2.5, 2.5), (-3.0, 1e-300, 7), (0.1, 0.2, 0.3)])
+def test_an_unrotated_transform_is_its_scale_bit_for_bit(scale):
+    from zraster.scene import compose_trs, rotation_scale
+    shortcut = compose_trs([1, 2, 3], (0.0, 0.0, 0.0), scale)[:3, :3]
+    general = np.array(rotation_scale((0.0, 0.0, 0.0), scale))
+    assert np.array_equal(shortcut.view(np.uint64), general.view(np.uint64))  # -0.0 is not 0.0
+
+
 # ---- a cold start -----------------------------------------------------------
 
 def test_import_needs_no_c_parser_and_no_package_metadata():

@@ -687,16 +687,21 @@ def _det3(m) -> float:
 
 def compose_trs(t, angles, s) -> np.ndarray:
     """T * Rz * Ry * Rx * S, rotations by the right-hand rule."""
+    m = np.eye(4)
+    m[:3, :3] = np.diag(s) if not any(angles) else rotation_scale(angles, s)  # the same bits, unrotated
+    m[:3, 3] = t
+    return m
+
+
+def rotation_scale(angles, s) -> list:
+    """Rz * Ry * Rx * S as rows."""
     rx, ry, rz = angles
     cx, sx, cy, sy, cz, sz = math.cos(rx), math.sin(rx), math.cos(ry), math.sin(ry), math.cos(rz), math.sin(rz)
     Rx = [[1, 0, 0], [0, cx, -sx], [0, sx, cx]]
     Ry = [[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]]
     Rz = [[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]]
     S = [[s[0], 0, 0], [0, s[1], 0], [0, 0, s[2]]]
-    m = np.eye(4)
-    m[:3, :3] = _mul3(_mul3(_mul3(Rz, Ry), Rx), S)
-    m[:3, 3] = t
-    return m
+    return _mul3(_mul3(_mul3(Rz, Ry), Rx), S)
 
 
 def primitive_triangle_count(kind: str, params) -> int:

@@ -96,20 +96,10 @@ struct Counts {
     LightingCount lighting;
 };
 
-// Walks the placed objects along a range of the triangle sequence.
-struct ObjectCursor {
-    const Frame &f;
-    size_t at;
-    ObjectCursor(const Frame &frame, uint64_t t) : f(frame) {
-        at = size_t(std::upper_bound(f.placed.begin(), f.placed.end(), t,
-                                     [](uint64_t i, const Placed &p) { return i < p.first_triangle; }) -
-                    f.placed.begin()) - 1;
-    }
-    const Placed &operator()(uint64_t t) {
-        while (at + 1 < f.placed.size() && t >= f.placed[at + 1].first_triangle) ++at;
-        return f.placed[at];
-    }
-};
+// The placed objects along the triangle sequence, from triangle t on.
+PlacedCursor<uint64_t> objects_from(const Frame &f, uint64_t t) {
+    return PlacedCursor<uint64_t>(f.placed, &Placed::first_triangle, t);
+}
 
 const uint32_t *source_triangle(const Frame &f, const Placed &at, uint64_t t) {
     return f.scene.objects[at.object].triangles + 3 * (t - at.first_triangle);
@@ -146,7 +136,7 @@ uint8_t classify(const Frame &f, const Placed &at, uint64_t t, Counts &c) {
 }
 
 // The near plane and the guard band cut the triangle into a convex polygon: its
-// new vertices go to the end of Frame::vertices, its fan to `fans`.
+// new vertices go to the end of Frame::vertices, its fan to the end of Frame::triangles.
 int clip_triangle(Frame &f, const Placed &at, uint64_t t, uint8_t kind) {
     const uint32_t *tri = source_triangle(f, at, t);
     const int side = (kind & kBack) ? 1 : 0;
@@ -209,10 +199,10 @@ void light_vertices(Frame &f, const std::vector<uint8_t> &sides) {
     uint64_t evaluations = 0, specular = 0;  // integer sums: the same for any split
     parallel_for(f.threads, f.vertices.size(), 16384, [&](size_t begin, size_t end) {
         LightingCount local;
-        size_t at = 0;
+        if (begin == end) return;
+        PlacedCursor<uint32_t> objects(f.placed, &Placed::first_vertex, begin);
         for (size_t i = begin; i < end; ++i) {
-            while (at + 1 < f.placed.size() && i >= f.placed[at + 1].first_vertex) ++at;
-            const zr_material &m = f.scene.objects[f.placed[at].object].material;
+            const zr_material &m = f.scene.objects[objects(i).object].material;
             const Vertex &v = f.vertices[i];
             for (int s = 0; s < 2; ++s)
                 if (sides[i] & (1u << s))
@@ -284,7 +274,8 @@ void cull_and_clip(Frame &f) {
         for (size_t c = c0; c < c1; ++c) {
             Share &share = f.shares[c];
             Counts &count = counts[c];
-            ObjectCursor objects(f, share.begin);
+            if (share.begin == share.end) continue;
+            auto objects = objects_from(f, share.begin);
             for (uint64_t t = share.begin; t < share.end; ++t) {
                 if (t % 65536 == 0) check_cancel(f.scene);
                 const Placed &at = objects(t);
@@ -317,8 +308,7 @@ void cull_and_clip(Frame &f) {
         for (uint64_t t : to_clip[c]) {
             check_cancel(f.scene);
             counts[c].clipped++;
-            ObjectCursor objects(f, t);
-            const Placed &at = objects(t);
+            const Placed &at = objects_from(f, t)(t);
             const uint64_t first = f.triangles.size();
             int n = clip_triangle(f, at, t, f.kind[t]);
             if (n < 0) {

@@ -7,6 +7,7 @@
 
 #include <glm/glm.hpp>
 
+#include <algorithm>
 #include <cstdint>
 #include <stdexcept>
 #include <string>
@@ -134,6 +135,28 @@ struct Placed {
     uint64_t first_triangle;
     dmat4 model;
     dmat3 normal_to_world;
+};
+
+// Walks the placed objects along the sequence of their vertices (key &Placed::first_vertex)
+// or of their triangles (&Placed::first_triangle), forward from where it starts. Only
+// constructed for an index that some placed object holds.
+template <class Index>
+class PlacedCursor {
+  public:
+    PlacedCursor(const std::vector<Placed> &placed, Index Placed::*first, uint64_t i)
+        : placed_(placed), first_(first),
+          at_(size_t(std::upper_bound(placed.begin(), placed.end(), i,
+                                      [first](uint64_t j, const Placed &p) { return j < p.*first; }) -
+                     placed.begin()) - 1) {}
+    const Placed &operator()(uint64_t i) {
+        while (at_ + 1 < placed_.size() && i >= placed_[at_ + 1].*first_) ++at_;
+        return placed_[at_];
+    }
+
+  private:
+    const std::vector<Placed> &placed_;
+    Index Placed::*first_;
+    size_t at_;
 };
 
 // Counts what the lighting did, per band or for the serial stages.

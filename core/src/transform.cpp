@@ -166,13 +166,12 @@ void transform_objects(Frame &f) {
     parallel_for(f.threads, f.vertices.size(), 16384, [&](size_t begin, size_t end) {
         check_cancel(f.scene);
         if (begin == end) return;  // no objects placed: nothing to look up
-        auto at = std::upper_bound(f.placed.begin(), f.placed.end(), begin,
-                                   [](size_t i, const Placed &p) { return i < p.first_vertex; }) - 1;
+        PlacedCursor<uint32_t> objects(f.placed, &Placed::first_vertex, begin);
         for (size_t i = begin; i < end; ++i) {
-            while (at + 1 != f.placed.end() && i >= (at + 1)->first_vertex) ++at;
-            const zr_object &o = f.scene.objects[at->object];
-            const dvec3 *derived = o.normals ? nullptr : f.derived_normal.data() + at->first_vertex;
-            transform_vertex(f, *at, o, i - at->first_vertex, derived, f.vertices[i]);
+            const Placed &at = objects(i);
+            const zr_object &o = f.scene.objects[at.object];
+            const dvec3 *derived = o.normals ? nullptr : f.derived_normal.data() + at.first_vertex;
+            transform_vertex(f, at, o, i - at.first_vertex, derived, f.vertices[i]);
         }
     });
 }

@@ -101,6 +101,8 @@ def test_the_widest_path_is_the_default_and_unknown_ones_are_refused():
     assert zraster.render_result({"width": 4, "height": 4}).stats.simd == PATHS[-1]
     with pytest.raises(ValueError, match="simd: expected one of auto, baseline, avx2, avx512"):
         zraster.render_result({"width": 4, "height": 4}, simd="sse9")
+    with pytest.raises(ValueError, match="simd: expected one of"):
+        zraster.render_result({"width": 4, "height": 4}, simd=["avx2"])
 
 
 # ---- workspaces ---------------------------------------------------------------

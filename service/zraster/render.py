@@ -169,7 +169,7 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
     """
     if isinstance(threads, bool) or not isinstance(threads, int) or not 0 <= threads <= 256:
         raise ValueError(f"threads: expected an integer 0 .. 256, got {threads!r}")
-    if simd not in SIMD:
+    if not isinstance(simd, str) or simd not in SIMD:
         raise ValueError(f"simd: expected one of {', '.join(SIMD)}, got {simd!r}")
     scene = load(scene)
     ffi, lib = _core.ffi, _core.lib

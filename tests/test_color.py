@@ -178,6 +178,12 @@ def test_cube_only_models_outside_the_cube_follow_their_formulas():
     # Where colorsys divides by zero (hsv of max = 0 above min), there is no value.
     with pytest.raises(ValueError, match=r"values\[0\]: this color has no finite value"):
         convert([0.0, -0.5, -0.2], "rgb", "hsv")
+    # colorsys cannot take int(6 H) of a hue near the largest double (OverflowError); nor do we.
+    with pytest.raises(OverflowError):
+        colorsys.hsv_to_rgb(1e308, 0.5, 0.5)
+    with pytest.raises(ValueError, match=r"values\[1\]: hue H is too large: 6 H is not finite"):
+        convert([[0.5, 0.5, 0.5], [1e308, 0.5, 0.5]], "hsv", "rgb")
+    np.testing.assert_allclose(convert([2.9e307, 0.5, 0.5], "hsv", "rgb"), colorsys.hsv_to_rgb(2.9e307, 0.5, 0.5))
 
 
 def test_xyy_edges():

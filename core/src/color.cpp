@@ -236,7 +236,10 @@ dvec3 to_hub(int32_t s, const double *v, const Models &m, uint64_t row) {
             double k = v[3];
             return dvec3((1 - c.x) * (1 - k), (1 - c.y) * (1 - k), (1 - c.z) * (1 - k));
         }
-        case ZR_HSV: return hsv_to_rgb(c);
+        case ZR_HSV:
+            // colorsys takes int(6 H): a hue this large has no sector (Python raises OverflowError).
+            if (!std::isfinite(6.0 * c.x)) fail_row(row, "hue H is too large: 6 H is not finite");
+            return hsv_to_rgb(c);
         case ZR_HLS: return hls_to_rgb(c);
         case ZR_LAB: return lab_to_xyz(c, m.white);
         case ZR_XYY:

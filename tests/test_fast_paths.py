@@ -316,3 +316,57 @@ def test_one_version_for_the_package_the_core_and_the_build():
     pyproject = re.search(r'^version = "([^"]+)"', (ROOT / "pyproject.toml").read_text(), re.M).group(1)
     cmake = re.search(r"project\(zraster VERSION (\S+)", (ROOT / "CMakeLists.txt").read_text()).group(1)
     assert zraster.__version__ == zraster.CORE_VERSION == pyproject == cmake
+
+
+# ---- encoding rows while the rest renders ---------------------------------------------
+
+def test_rows_reach_on_rows_once_each_top_to_bottom():
+    doc = dict(lit_mesh(5, "blinn", "perspective", 4), width=61, height=203)  # 13 bands, the last short
+    runs = []
+    result = zraster.render_result(doc, threads=2, on_rows=lambda rows: runs.append(rows.copy()))
+    assert runs and all(len(r) > 0 for r in runs)
+    np.testing.assert_array_equal(np.concatenate(runs), result.image)
+    np.testing.assert_array_equal(result.image, zraster.render(doc))
+
+
+def test_a_failing_on_rows_stops_the_render_and_is_raised():
+    doc = dict(lit_mesh(6, "phong", "perspective", 16), width=300, height=400)
+    cancel = zraster.Cancel()
+
+    def refuse(rows):
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        zraster.render_result(doc, cancel=cancel, on_rows=refuse)
+    assert cancel.is_set
+    with pytest.raises(ValueError, match="on_rows: expected a callable or None"):
+        zraster.render_result(doc, on_rows=3)
+    np.testing.assert_array_equal(zraster.render_result(doc, on_rows=lambda rows: None).image, zraster.render(doc))
+
+
+@pytest.mark.parametrize("fmt", ["png", "tiff"])
+def test_an_image_written_rows_at_a_time_is_the_same_file(fmt):
+    image = zraster.render(dict(lit_mesh(7, "blinn", "orthographic", 1), width=50, height=70))
+    whole = zraster.encode(image, fmt)
+    with zraster.image.ImageWriter(fmt, 50, 70) as out:
+        for begin, end in ((0, 16), (16, 17), (17, 70)):
+            out.write(image[begin:end])
+        assert out.finish() == whole
+    np.testing.assert_array_equal(zraster.decode(whole, fmt), image)
+    assert zraster.render_png(dict(lit_mesh(7, "blinn", "orthographic", 1), width=50, height=70)) == \
+        zraster.encode(image, "png")
+
+
+def test_an_image_writer_refuses_rows_that_do_not_fit():
+    with zraster.image.ImageWriter("png", 8, 4) as out:
+        with pytest.raises(ValueError, match=r"png: needs an \(H, 8, 3\) uint8 array, got uint8 of shape \(2, 9, 3\)"):
+            out.write(np.zeros((2, 9, 3), np.uint8))
+        with pytest.raises(ValueError, match="png: needs an .* uint8 array, got float32"):
+            out.write(np.zeros((2, 8, 3), np.float32))
+        out.write(np.zeros((3, 8, 3), np.uint8))
+        with pytest.raises(ValueError, match="png: 3 of 4 rows written"):
+            out.finish()
+        with pytest.raises(ValueError, match="png: 5 rows written to an image of 4"):
+            out.write(np.zeros((2, 8, 3), np.uint8))
+    with pytest.raises(ValueError, match=r"png: needs an \(H, W, 3\) or \(H, W\) array, got shape \(5,\)"):
+        zraster.encode(np.zeros(5, np.uint8))

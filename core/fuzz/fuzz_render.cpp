@@ -136,10 +136,14 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     std::vector<uint8_t> rgb(3 * pixels);
     std::vector<float> linear(3 * pixels);
     std::vector<double> depth(pixels);
-    zr_target target = {rgb.data(), in.byte() & 1 ? linear.data() : nullptr, in.byte() & 1 ? depth.data() : nullptr};
+    volatile int32_t rows = 0;
+    zr_target target = {rgb.data(), in.byte() & 1 ? linear.data() : nullptr, in.byte() & 1 ? depth.data() : nullptr,
+                        in.byte() & 1 ? &rows : nullptr};
     zr_stats stats;
     zr_error err;
-    zr_render(&s, &target, &stats, &err);
+    int32_t rendered = zr_render(&s, &target, &stats, &err);
+    if (rows < 0 || rows > s.height || (rendered == ZR_OK && target.rows_done && rows != s.height))
+        __builtin_trap();
 
     double params[3] = {in.number(), double(in.byte()), double(in.byte())};
     uint64_t np = 0, nt = 0;

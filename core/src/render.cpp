@@ -8,6 +8,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <mutex>
 #include <string>
 #include <thread>
 #include <utility>
@@ -135,12 +136,37 @@ void check_object(const zr_object &o, uint64_t i) {
             at + ".material: values must be >= 0");
 }
 
+// zr_target.rows_done: bands end out of order, and the rows a reader may take are those
+// of the first bands that have all ended.
+class FinalRows {
+  public:
+    FinalRows(const Frame &f, const zr_target &target, int bands)
+        : out_(target.rows_done), band_rows_(f.band_rows), height_(f.height), ended_(out_ ? bands : 0) {}
+
+    void band_ended(int i) {
+        if (!out_) return;
+        std::lock_guard<std::mutex> lock(mutex_);
+        ended_[size_t(i)] = true;
+        while (prefix_ < ended_.size() && ended_[prefix_]) ++prefix_;
+        __atomic_store_n(out_, int32_t(std::min<size_t>(prefix_ * size_t(band_rows_), size_t(height_))),
+                         __ATOMIC_RELEASE);
+    }
+
+  private:
+    volatile int32_t *out_;
+    int band_rows_, height_;
+    std::vector<bool> ended_;
+    size_t prefix_ = 0;
+    std::mutex mutex_;
+};
+
 // Rasterize, shade and resolve every band; workers take the next band until none is left.
 void run_bands(Frame &f, const zr_target &target) {
     const int bands = int(f.bin_start.size()) - 1;
     const int workers = std::max(1, std::min(f.threads, bands));
     std::vector<Band> band(static_cast<size_t>(workers));  // one set of buffers per worker, reused
     std::atomic<int> next{0};
+    FinalRows final_rows(f, target, bands);
     auto work = [&](Band &b) {
         try {
             for (int i = next++; i < bands; i = next++) {
@@ -152,6 +178,7 @@ void run_bands(Frame &f, const zr_target &target) {
                     clear_band(f, b, target);
                     b.cleared++;
                     b.seconds_resolve += std::chrono::duration<double>(Clock::now() - t0).count();
+                    final_rows.band_ended(i);
                     continue;
                 }
                 raster_band(f, b, target.depth != nullptr);
@@ -162,6 +189,7 @@ void run_bands(Frame &f, const zr_target &target) {
                 b.seconds_raster += std::chrono::duration<double>(t1 - t0).count();
                 b.seconds_shade += std::chrono::duration<double>(t2 - t1).count();
                 b.seconds_resolve += std::chrono::duration<double>(Clock::now() - t2).count();
+                final_rows.band_ended(i);
             }
         } catch (...) {
             next = bands;  // the others stop at their next band
@@ -283,6 +311,10 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.stats.sample_buffer = f.n > 1 && f.stats.bands_cleared + 1 < f.bin_start.size() ? 1 : 0;
         if (stats) *stats = f.stats;
     });
+}
+
+extern "C" int32_t zr_rows_done(const zr_target *target) {
+    return target && target->rows_done ? __atomic_load_n(target->rows_done, __ATOMIC_ACQUIRE) : 0;
 }
 
 extern "C" int32_t zr_workspace_new(uint64_t max_bytes, zr_workspace **out, zr_error *err) {

@@ -151,6 +151,23 @@ static void test_simd_paths_agree(void) {
     CHECK(zr_render(&s, &target, &stats, &err) == ZR_OK && stats.simd != ZR_SIMD_AUTO);
 }
 
+/* rows_done ends at height when the render succeeds, and a cancelled render leaves it short. */
+static void test_rows_done(void) {
+    zr_object object;
+    zr_scene s = quad_scene(&object, 40, 37);
+    uint8_t *rgb = malloc(40 * 37 * 3);
+    volatile int32_t rows = 0;
+    zr_target target = {rgb, NULL, NULL, &rows};
+    zr_error err;
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_OK && rows == 37 && zr_rows_done(&target) == 37);
+    CHECK(zr_rows_done(NULL) == 0);
+    int32_t cancel = 1;
+    s.cancel = &cancel;
+    rows = 0;
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_CANCELLED && rows == 0);
+    free(rgb);
+}
+
 static void test_convert_white_to_yiq(void) {
     double white[3] = {1, 1, 1}, yiq[3];
     zr_error err;
@@ -172,6 +189,7 @@ int main(void) {
     test_bad_input_is_reported_not_fatal();
     test_workspace_reuse_changes_nothing();
     test_simd_paths_agree();
+    test_rows_done();
     test_convert_white_to_yiq();
     test_sphere_counts();
     if (failures) fprintf(stderr, "%d check(s) failed\n", failures);

@@ -19,8 +19,12 @@ __version__ = CORE_VERSION  # one version for the package and the core (CMakeLis
 
 
 def render_png(scene, *, compression: int = image.PNG_COMPRESSION, threads: int = 0) -> bytes:
-    """The scene rendered and encoded as PNG by OpenImageIO (compression: zlib level 0 .. 9)."""
-    return encode(render(scene, threads=threads), "png", compression=compression)
+    """The scene rendered and encoded as PNG by OpenImageIO (compression: zlib level 0 .. 9).
+    Rows are encoded as they become final, while the core renders the rest."""
+    scene = load(scene)
+    with image.ImageWriter("png", scene.width, scene.height, compression=compression) as out:
+        render_result(scene, threads=threads, on_rows=out.write)
+        return out.finish()
 
 
 __all__ = ["CORE_VERSION", "Cancel", "CoreError", "Limits", "RenderCancelled", "RenderResult", "SPACES", "Scene", "SceneError",

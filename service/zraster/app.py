@@ -29,7 +29,7 @@ from . import __version__, schema
 from ._core import CORE_VERSION
 from .color import convert
 from .diagram import chromaticity_png
-from .image import FORMATS, PNG_COMPRESSION, depth_png, encode
+from .image import FORMATS, PNG_COMPRESSION, ImageWriter, depth_png, encode
 from ._core import RenderCancelled
 from .render import Cancel, render_result
 from .scene import Limits, SceneError, SceneTooLarge, load, parse_json
@@ -302,15 +302,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             start = time.perf_counter()
             scene = load(body, settings.limits(), files=files)
             parsed = time.perf_counter()
-            result = budgeted_render(scene, request, cancel, linear=format == "exr" and aov != "depth",
-                                     depth=aov == "depth", debug_faces=aov == "faces")
-            rendered = time.perf_counter()
-            if aov == "depth":
-                pixels = (result.depth.astype(np.float32) if format == "exr"
-                          else depth_png(result.depth, scene.camera.near, scene.camera.far))
-            else:
-                pixels = result.linear if format == "exr" else result.image
-            data = encode(pixels, format, compression=compression)
+            if format == "exr" or aov == "depth":
+                result = budgeted_render(scene, request, cancel, linear=format == "exr" and aov != "depth",
+                                         depth=aov == "depth", debug_faces=aov == "faces")
+                rendered = time.perf_counter()
+                if aov == "depth":
+                    pixels = (result.depth.astype(np.float32) if format == "exr"
+                              else depth_png(result.depth, scene.camera.near, scene.camera.far))
+                else:
+                    pixels = result.linear
+                data = encode(pixels, format, compression=compression)
+            else:  # 8-bit rows are encoded as they become final, while the core renders the rest
+                with ImageWriter(format, scene.width, scene.height, compression=compression) as out:
+                    result = budgeted_render(scene, request, cancel, debug_faces=aov == "faces", on_rows=out.write)
+                    rendered = time.perf_counter()
+                    data = out.finish()
             encoded = time.perf_counter() - rendered
         headers = {"Server-Timing": _server_timing(parsed - start, result.stats, encoded),
                    "X-Zraster-Stats": json.dumps(result.stats.as_dict())}

@@ -26,41 +26,82 @@ def encode(pixels: np.ndarray, fmt: str = "png", *, compression: int = PNG_COMPR
 
     compression is PNG's zlib level, 0 (none, fastest) to 9 (smallest).
     """
-    if fmt not in FORMATS:
-        raise ValueError(f"format: expected one of {', '.join(FORMATS)}, got {fmt!r}")
-    if isinstance(compression, bool) or not isinstance(compression, int) or not 0 <= compression <= 9:
-        raise ValueError(f"compression: expected an integer 0 .. 9, got {compression!r}")
-    oiio = _oiio()
-    gray = pixels.ndim == 2
-    want = np.float32 if fmt == "exr" else (np.uint16 if gray else np.uint8)
-    if pixels.dtype != want or not (gray or (pixels.ndim == 3 and pixels.shape[2] == 3)) or (gray and fmt == "tiff"):
-        raise ValueError(f"{fmt}: needs an (H, W, 3) {np.dtype(want).name} array" +
-                         ("" if fmt == "tiff" else f" or an (H, W) {np.dtype(want).name} one"))
+    if pixels.ndim not in (2, 3):
+        raise ValueError(f"{fmt}: needs an (H, W, 3) or (H, W) array, got shape {pixels.shape}")
     height, width = pixels.shape[:2]
-    kind = {np.dtype(np.float32): oiio.FLOAT, np.dtype(np.uint16): oiio.UINT16, np.dtype(np.uint8): oiio.UINT8}
-    spec = oiio.ImageSpec(width, height, 1 if gray else 3, kind[pixels.dtype])
-    if gray:
-        spec.channelnames = ("Z",) if fmt == "exr" else ("Y",)
-    if fmt == "exr":
-        spec.attribute("compression", "zip")
-    elif fmt == "png":
-        spec.attribute("png:compressionLevel", compression)
-        spec.attribute("png:filter", _PNG_FILTER_UP)
-    # The Python bindings write only to files: encode into a private temporary one.
-    import tempfile  # here, not at import: it costs a cold start ~6 ms
+    with ImageWriter(fmt, width, height, pixels.dtype, gray=pixels.ndim == 2, compression=compression) as out:
+        out.write(pixels)
+        return out.finish()
 
-    with tempfile.TemporaryDirectory(prefix="zraster-") as tmp:
-        path = os.path.join(tmp, f"image.{fmt}")
-        out = oiio.ImageOutput.create(path)
-        if out is None or not out.open(path, spec):
+
+class ImageWriter:
+    """An image file written by OpenImageIO a run of rows at a time, top to bottom, so a
+    caller can encode rows while later ones are still being rendered; finish() gives the
+    file's bytes. Use it as a context manager: its temporary file goes when it closes."""
+
+    def __init__(self, fmt: str, width: int, height: int, dtype=np.uint8, *, gray: bool = False,
+                 compression: int = PNG_COMPRESSION):
+        if fmt not in FORMATS:
+            raise ValueError(f"format: expected one of {', '.join(FORMATS)}, got {fmt!r}")
+        if isinstance(compression, bool) or not isinstance(compression, int) or not 0 <= compression <= 9:
+            raise ValueError(f"compression: expected an integer 0 .. 9, got {compression!r}")
+        want = np.float32 if fmt == "exr" else (np.uint16 if gray else np.uint8)
+        if np.dtype(dtype) != want or (gray and fmt == "tiff"):
+            raise ValueError(f"{fmt}: needs an (H, W, 3) {np.dtype(want).name} array" +
+                             ("" if fmt == "tiff" else f" or an (H, W) {np.dtype(want).name} one"))
+        oiio = _oiio()
+        self._fmt, self._width, self._height, self._gray, self._dtype = fmt, width, height, gray, np.dtype(want)
+        self._rows = 0
+        kind = {np.dtype(np.float32): oiio.FLOAT, np.dtype(np.uint16): oiio.UINT16, np.dtype(np.uint8): oiio.UINT8}
+        spec = oiio.ImageSpec(width, height, 1 if gray else 3, kind[self._dtype])
+        if gray:
+            spec.channelnames = ("Z",) if fmt == "exr" else ("Y",)
+        if fmt == "exr":
+            spec.attribute("compression", "zip")
+        elif fmt == "png":
+            spec.attribute("png:compressionLevel", compression)
+            spec.attribute("png:filter", _PNG_FILTER_UP)
+        # The Python bindings write only to files: encode into a private temporary one.
+        import tempfile  # here, not at import: it costs a cold start ~6 ms
+
+        self._tmp = tempfile.TemporaryDirectory(prefix="zraster-")
+        self._path = os.path.join(self._tmp.name, f"image.{fmt}")
+        self._out = oiio.ImageOutput.create(self._path)
+        if self._out is None or not self._out.open(self._path, spec):
+            self._tmp.cleanup()
             raise RuntimeError(f"OpenImageIO cannot write {fmt}: {oiio.geterror()}")
-        ok = out.write_image(np.ascontiguousarray(pixels[..., None] if gray else pixels))  # (H, W, channels)
-        error = out.geterror()
-        out.close()
-        if not ok:
-            raise RuntimeError(f"OpenImageIO failed to write {fmt}: {error}")
-        with open(path, "rb") as f:
+
+    def write(self, rows: np.ndarray) -> None:
+        """The next rows: an (n, W, 3) array, or (n, W) for a gray image."""
+        shape = (self._width,) if self._gray else (self._width, 3)
+        if rows.dtype != self._dtype or rows.ndim != len(shape) + 1 or rows.shape[1:] != shape:
+            what = f"(H, {self._width}" + (")" if self._gray else ", 3)")
+            raise ValueError(f"{self._fmt}: needs an {what} {self._dtype.name} array, got {rows.dtype.name} "
+                             f"of shape {rows.shape}")
+        if self._rows + len(rows) > self._height:
+            raise ValueError(f"{self._fmt}: {self._rows + len(rows)} rows written to an image of {self._height}")
+        pixels = np.ascontiguousarray(rows[..., None] if self._gray else rows)  # (n, W, channels)
+        if not self._out.write_scanlines(self._rows, self._rows + len(rows), 0, pixels):
+            raise RuntimeError(f"OpenImageIO failed to write {self._fmt}: {self._out.geterror()}")
+        self._rows += len(rows)
+
+    def finish(self) -> bytes:
+        """The file's bytes, once every row is written."""
+        if self._rows != self._height:
+            raise ValueError(f"{self._fmt}: {self._rows} of {self._height} rows written")
+        out, self._out = self._out, None
+        if not out.close():
+            raise RuntimeError(f"OpenImageIO failed to write {self._fmt}: {out.geterror()}")
+        with open(self._path, "rb") as f:
             return f.read()
+
+    def __enter__(self) -> ImageWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._out is not None:
+            self._out.close()
+        self._tmp.cleanup()
 
 
 def depth_png(depth: np.ndarray, near: float, far: float) -> np.ndarray:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import atexit
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -158,20 +159,30 @@ def _pack(scene: Scene, keep: list, threads: int, cancel: Cancel | None, debug_f
 
 
 def render_result(scene, *, linear: bool = False, depth: bool = False, threads: int = 0,
-                  cancel: Cancel | None = None, debug_faces: bool = False, simd: str = "auto") -> RenderResult:
+                  cancel: Cancel | None = None, debug_faces: bool = False, simd: str = "auto",
+                  on_rows: Callable[[np.ndarray], None] | None = None) -> RenderResult:
     """Render and return the image, optionally the linear float image and the depth, and the stats.
 
     threads: the core's workers for this render, 0 for one per core; the image does not
     depend on it. debug_faces: draw every face, green where the cull mode keeps it, red
     where it would be culled. simd: the lighting's instruction set, "auto" for the widest
-    this CPU has, or "baseline", "avx2", "avx512"; every one gives the same bits. The GIL is released while the core runs, so Python threads render in
-    parallel too.
+    this CPU has, or "baseline", "avx2", "avx512"; every one gives the same bits. The GIL
+    is released while the core runs, so Python threads render in parallel too.
+
+    on_rows: called in this thread, while the core renders the rest on another, with each
+    run of rows of the image that became final (a view of the uint8 image, top to bottom,
+    every row once), e.g. to encode them meanwhile. An exception from it stops the render
+    (by setting cancel, if one was given) and is raised.
     """
     if isinstance(threads, bool) or not isinstance(threads, int) or not 0 <= threads <= 256:
         raise ValueError(f"threads: expected an integer 0 .. 256, got {threads!r}")
     if not isinstance(simd, str) or simd not in SIMD:
         raise ValueError(f"simd: expected one of {', '.join(SIMD)}, got {simd!r}")
+    if on_rows is not None and not callable(on_rows):
+        raise ValueError(f"on_rows: expected a callable or None, got {on_rows!r}")
     scene = load(scene)
+    if on_rows is not None and cancel is None:
+        cancel = Cancel()  # how a failing on_rows stops the render
     ffi, lib = _core.ffi, _core.lib
     keep: list = []
     packed = _pack(scene, keep, threads, cancel, debug_faces, simd)
@@ -188,7 +199,13 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
     err = ffi.new("zr_error *")
     packed.workspace = workspace = _take_workspace()
     try:
-        status = lib.zr_render(packed, target, stats, err)
+        if on_rows is None:
+            status = lib.zr_render(packed, target, stats, err)
+        else:
+            rows_done = ffi.new("int32_t *")
+            keep.append(rows_done)
+            target.rows_done = rows_done
+            status = _render_streaming(packed, target, stats, err, image, on_rows, cancel)
     finally:
         _give_back(workspace)
     try:
@@ -197,6 +214,37 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
         raise SceneError(str(e)) from None
     counts = {f.name: getattr(stats, f.name) for f in fields(Stats) if f.name != "simd"}
     return RenderResult(image, hdr, z, Stats(**counts, simd=_SIMD_NAME[stats.simd]))
+
+
+# How often the caller looks for newly final rows while it waits for them.
+_POLL_SECONDS = 0.0002
+
+
+def _render_streaming(packed, target, stats, err, image: np.ndarray, on_rows, cancel: Cancel) -> int:
+    """zr_render on a helper thread, while this one hands on_rows each run of final rows."""
+    lib = _core.lib
+    status: list = []
+    worker = threading.Thread(target=lambda: status.append(lib.zr_render(packed, target, stats, err)),
+                              name="zraster-render", daemon=True)
+    worker.start()
+    given = 0
+    try:
+        while True:
+            ended = not worker.is_alive()
+            ready = lib.zr_rows_done(target)  # after `ended`: once the render has ended, this is its last count
+            if ready > given:
+                on_rows(image[given:ready])
+                given = ready
+            elif ended:
+                break
+            else:
+                worker.join(_POLL_SECONDS)
+    except BaseException:
+        cancel.set()
+        worker.join()
+        raise
+    worker.join()
+    return status[0]
 
 
 def render(scene, *, threads: int = 0, cancel: Cancel | None = None) -> np.ndarray:

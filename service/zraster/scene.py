@@ -13,8 +13,9 @@ import binascii
 import json
 import math
 import os
+from collections.abc import Mapping  # not typing's: its isinstance costs a detour
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -275,6 +276,11 @@ def _where(path: str, key: str | int) -> str:
     return f"{path}.{key}" if path else key
 
 
+def _spelled(path: str | tuple[str, str | int]) -> str:
+    """A path, or a (path, key) pair spelled out only when an error needs it."""
+    return path if isinstance(path, str) else _where(*path)
+
+
 def _kind(value: Any) -> str:
     if value is None:
         return "null"
@@ -306,34 +312,35 @@ class _Reader:
 
     # -- scalars and small vectors
     def fields(self, value: Any, path: str, allowed: tuple[str, ...]) -> Mapping:
-        if not isinstance(value, Mapping):
+        if type(value) is not dict and not isinstance(value, Mapping):
             raise SceneError(f"{path or 'scene'}: expected an object, got {_kind(value)}")
         for key in value:
             if key not in allowed:
                 raise SceneError(f"{_where(path, str(key))}: unknown field (known: {', '.join(allowed)})")
         return value
 
-    def number(self, value: Any, path: str, *, minimum: float | None = None,
+    def number(self, value: Any, path: str | tuple[str, str | int], *, minimum: float | None = None,
                above: float | None = None, below: float | None = None) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise SceneError(f"{path}: expected a number, got {_kind(value)}")
+        if type(value) is not float and type(value) is not int and (  # JSON's own types go straight on
+                isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating))):
+            raise SceneError(f"{_spelled(path)}: expected a number, got {_kind(value)}")
         x = float(value)
         if not math.isfinite(x):
-            raise SceneError(f"{path}: NaN or infinity is not allowed")
+            raise SceneError(f"{_spelled(path)}: NaN or infinity is not allowed")
         if minimum is not None and x < minimum:
-            raise SceneError(f"{path}: must be >= {minimum:g}, got {x:g}")
+            raise SceneError(f"{_spelled(path)}: must be >= {minimum:g}, got {x:g}")
         if above is not None and not x > above:
-            raise SceneError(f"{path}: must be > {above:g}, got {x:g}")
+            raise SceneError(f"{_spelled(path)}: must be > {above:g}, got {x:g}")
         if below is not None and not x < below:
-            raise SceneError(f"{path}: must be < {below:g}, got {x:g}")
+            raise SceneError(f"{_spelled(path)}: must be < {below:g}, got {x:g}")
         return x
 
-    def integer(self, value: Any, path: str, lo: int, hi: int) -> int:
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+    def integer(self, value: Any, path: str | tuple[str, str | int], lo: int, hi: int) -> int:
+        if type(value) is not int and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
             got = repr(value) if isinstance(value, float) else _kind(value)
-            raise SceneError(f"{path}: expected an integer, got {got}")
+            raise SceneError(f"{_spelled(path)}: expected an integer, got {got}")
         if not lo <= value <= hi:
-            raise SceneError(f"{path}: must be {lo} .. {hi}, got {value}")
+            raise SceneError(f"{_spelled(path)}: must be {lo} .. {hi}, got {value}")
         return int(value)
 
     def vec3(self, value: Any, path: str, *, minimum: float | None = None) -> tuple[float, float, float]:
@@ -343,7 +350,9 @@ class _Reader:
             raise SceneError(f"{path}: expected 3 numbers, got {_kind(value)}")
         if len(value) != 3:
             raise SceneError(f"{path}: expected 3 numbers, got {len(value)}")
-        return tuple(self.number(v, _where(path, i), minimum=minimum) for i, v in enumerate(value))
+        x, y, z = value
+        return (self.number(x, (path, 0), minimum=minimum), self.number(y, (path, 1), minimum=minimum),
+                self.number(z, (path, 2), minimum=minimum))
 
     def rgb(self, value: Any, path: str, *, scalar: bool, maximum: float | None = None) -> tuple[float, float, float]:
         if scalar and not isinstance(value, (list, tuple, np.ndarray)):
@@ -597,20 +606,22 @@ class _Reader:
         "pyramid": (2, (("base", 2.0), ("height", 2.0))),
         "plane": (3, (("size", 2.0),)),
     }
+    PRIMITIVE_FIELDS = {kind: ("type",) + tuple(name for name, _ in params) for kind, (_, params) in PRIMITIVES.items()}
+    PRIMITIVE_TYPES = tuple(PRIMITIVES)
 
     def primitive(self, value: Any, path: str, cache: dict):
         if not isinstance(value, Mapping):
             raise SceneError(f"{path}: expected an object, got {_kind(value)}")
-        kind = self.choice(value.get("type"), f"{path}.type", tuple(self.PRIMITIVES))
+        kind = self.choice(value.get("type"), f"{path}.type", self.PRIMITIVE_TYPES)
         code, params = self.PRIMITIVES[kind]
-        d = self.fields(value, path, ("type",) + tuple(name for name, _ in params))
+        d = self.fields(value, path, self.PRIMITIVE_FIELDS[kind])
         values = []
         for name, default in params:
             if isinstance(default, int):
-                values.append(float(self.integer(d.get(name, default), f"{path}.{name}",
+                values.append(float(self.integer(d.get(name, default), (path, name),
                                                  3 if name == "segments" else 2, 4096)))
             else:
-                values.append(self.number(d.get(name, default), f"{path}.{name}", above=0))
+                values.append(self.number(d.get(name, default), (path, name), above=0))
         self.count_triangles(primitive_triangle_count(kind, values), path)
         key = (code, tuple(values))
         if key not in cache:
@@ -655,7 +666,7 @@ class _Reader:
         base = Material()
         return Material(
             color=self.rgb(d.get("color", base.color), f"{path}.color", scalar=False),
-            **{k: self.number(d.get(k, getattr(base, k)), f"{path}.{k}", minimum=0)
+            **{k: self.number(d.get(k, getattr(base, k)), (path, k), minimum=0)
                for k in ("ka", "kd", "ks", "ns")},
         )
 

@@ -26,9 +26,13 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+# One BLAS thread: the matrix products that prepare llvmpipe's arrays would otherwise
+# leave OpenBLAS's pool spinning for ~0.1 s, stealing a core from whichever renderer
+# runs next (seen in perf as blas_thread_server). Set before numpy starts that pool.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import numpy as np  # noqa: E402
 
-import zraster
+import zraster  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 import reference  # noqa: E402  (its look_at and perspective, the same matrices as glm's)
@@ -298,16 +302,20 @@ def stages(body: bytes) -> dict:
         result = zraster.render_result(scene)
         _, encode = timed(lambda: zraster.encode(result.image, "png"))
         s = result.stats
+        _, serial = timed(lambda: zraster.encode(zraster.render(scene), "png"))
+        _, overlapped = timed(lambda: zraster.render_png(scene))
         runs.append((parse, s.seconds_setup, s.seconds_cull_clip, s.seconds_raster, s.seconds_shade,
-                     s.seconds_resolve, encode))
-    parse, setup, cull, raster, shade, resolve, encode = (statistics.median(c) for c in zip(*runs))
+                     s.seconds_resolve, encode, serial, overlapped))
+    parse, setup, cull, raster, shade, resolve, encode, serial, overlapped = (statistics.median(c) for c in zip(*runs))
     tracemalloc.start()
     parse_mb = traced(lambda: zraster.load(body))
     encode_mb = traced(lambda: zraster.encode(result.image, "png"))
     tracemalloc.stop()
     return {"parse + validate": (parse, parse_mb), "transform": (setup, None),
             "cull, clip, setup, bin": (cull, s.memory_geometry), "raster + depth": (raster, None),
-            "shade": (shade, s.memory_bands), "resolve": (resolve, None), "encode PNG": (encode, encode_mb)}
+            "shade": (shade, s.memory_bands), "resolve": (resolve, None), "encode PNG": (encode, encode_mb),
+            "render, then encode PNG": (serial, None),
+            "render while encoding finished rows (render_png, as the service does)": (overlapped, None)}
 
 
 def measure(quick: bool, reps: int) -> dict:

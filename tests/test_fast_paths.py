@@ -331,14 +331,18 @@ def test_rows_reach_on_rows_once_each_top_to_bottom():
 
 def test_a_failing_on_rows_stops_the_render_and_is_raised():
     doc = dict(lit_mesh(6, "phong", "perspective", 16), width=300, height=400)
-    cancel = zraster.Cancel()
+    calls = []
 
     def refuse(rows):
+        calls.append(len(rows))
         raise OSError("disk full")
 
-    with pytest.raises(OSError, match="disk full"):
-        zraster.render_result(doc, cancel=cancel, on_rows=refuse)
-    assert cancel.is_set
+    for threads in (1, 2):
+        calls.clear()
+        with pytest.raises(OSError, match="disk full"):
+            zraster.render_result(doc, threads=threads, on_rows=refuse)
+        assert len(calls) == 1  # no row is given after the refusal
+        assert threads == 2 or calls[0] < 400  # one worker: it stopped after its first band
     with pytest.raises(ValueError, match="on_rows: expected a callable or None"):
         zraster.render_result(doc, on_rows=3)
     np.testing.assert_array_equal(zraster.render_result(doc, on_rows=lambda rows: None).image, zraster.render(doc))

@@ -71,6 +71,18 @@ void scan_json(const uint8_t *data, size_t size) {
     if ((status != ZR_OK && status != ZR_INVALID) || written > size / 4 * 3) __builtin_trap();
 }
 
+// on_rows must see every row once, top to bottom.
+struct RowsSeen {
+    int32_t next = 0;
+};
+
+int32_t see_rows(void *user, int32_t begin, int32_t end) {
+    RowsSeen &r = *static_cast<RowsSeen *>(user);
+    if (begin != r.next || end <= begin) __builtin_trap();
+    r.next = end;
+    return 0;
+}
+
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
@@ -136,14 +148,12 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     std::vector<uint8_t> rgb(3 * pixels);
     std::vector<float> linear(3 * pixels);
     std::vector<double> depth(pixels);
-    volatile int32_t rows = 0;
+    RowsSeen rows;
     zr_target target = {rgb.data(), in.byte() & 1 ? linear.data() : nullptr, in.byte() & 1 ? depth.data() : nullptr,
-                        in.byte() & 1 ? &rows : nullptr};
+                        in.byte() & 1 ? see_rows : nullptr, &rows};
     zr_stats stats;
     zr_error err;
-    int32_t rendered = zr_render(&s, &target, &stats, &err);
-    if (rows < 0 || rows > s.height || (rendered == ZR_OK && target.rows_done && rows != s.height))
-        __builtin_trap();
+    if (zr_render(&s, &target, &stats, &err) == ZR_OK && target.on_rows && rows.next != s.height) __builtin_trap();
 
     double params[3] = {in.number(), double(in.byte()), double(in.byte())};
     uint64_t np = 0, nt = 0;

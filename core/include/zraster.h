@@ -185,26 +185,24 @@ typedef struct zr_stats {
 } zr_stats;
 
 /* Where a render writes; each buffer is W*H pixels, row 0 at the top. */
+/* Rows [begin, end) became final in every output. Called top to bottom, each row once,
+ * never twice at once, on one of the render's threads while the others render on, so a
+ * caller can encode the image meanwhile. A nonzero return stops the render, which then
+ * returns ZR_CANCELLED. */
+typedef int32_t (*zr_rows_fn)(void *user, int32_t begin, int32_t end);
+
 typedef struct zr_target {
     uint8_t *rgb8;  /* required: 3 bytes per pixel, the encoded image */
     float *linear;  /* or NULL: 3 floats per pixel, the unclamped mean intensity */
     double *depth;  /* or NULL: 1 double per pixel, the eye-space depth (distance
                        along the view direction) of the nearest surface among the
                        pixel's samples, +infinity where there is none */
-    volatile int32_t *rows_done; /* or NULL: while zr_render runs, the core raises
-                       *rows_done (stored atomically, release order) to the number of
-                       rows from the top that are final in every output, so another
-                       thread may read them, e.g. to encode the image while the rest
-                       renders. It reaches height only if the render succeeds. The
-                       caller sets it to 0 first. */
+    zr_rows_fn on_rows; /* or NULL */
+    void *user;         /* given to on_rows */
 } zr_target;
 
 /* Render a scene. stats may be NULL. On failure the outputs are unspecified. */
 int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_stats *stats, zr_error *err);
-
-/* *target->rows_done loaded with acquire order, for a reader on another thread (0 when
- * rows_done is NULL): every output row above it may be read. */
-int32_t zr_rows_done(const zr_target *target);
 
 /* A workspace keeps a render's big arrays (vertices, triangles, bins) for the next
  * render given it (zr_scene.workspace), so a warm render does not wait for the kernel

@@ -8,6 +8,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <mutex>
 #include <string>
 #include <thread>
@@ -62,17 +63,23 @@ double seconds_since(Clock::time_point &start) {
     return s;
 }
 
-// No early exit in these two: the loops over a mesh then compile to vector instructions.
+// Integer arithmetic without early exit, so that the loops over a mesh compile to SSE2
+// vector instructions (a comparison of doubles or an unsigned max would not).
 bool finite(const double *v, size_t n) {
-    unsigned bad = 0;
-    for (size_t i = 0; i < n; ++i) bad |= v[i] - v[i] != 0;  // inf - inf and NaN are NaN
-    return !bad;
+    const uint64_t exponent = 0x7ff0000000000000u, one = 0x0010000000000000u;
+    uint64_t carry = 0;
+    for (size_t i = 0; i < n; ++i) {
+        uint64_t bits;
+        std::memcpy(&bits, v + i, sizeof bits);
+        carry |= (bits & exponent) + one;  // reaches bit 63 only from an all-ones exponent: inf, NaN
+    }
+    return !(carry >> 63);
 }
 
-uint32_t largest(const uint32_t *v, size_t n) {
-    uint32_t most = 0;
-    for (size_t i = 0; i < n; ++i) most = std::max(most, v[i]);
-    return most;
+bool all_below(const uint32_t *v, size_t n, uint64_t bound) {
+    uint64_t below = ~uint64_t(0);
+    for (size_t i = 0; i < n; ++i) below &= uint64_t(v[i]) - bound;  // bit 63 stays set while v[i] < bound
+    return below >> 63;
 }
 
 void require(bool ok, const std::string &message) {
@@ -118,7 +125,7 @@ void check_object(const zr_object &o, uint64_t i) {
     require(finite(o.positions, 3 * o.n_positions), at + ".positions: values must be finite");
     require(!o.normals || finite(o.normals, 3 * o.n_positions),
             at + ".normals: values must be finite");
-    if (o.n_triangles && largest(o.triangles, 3 * o.n_triangles) >= o.n_positions)
+    if (!all_below(o.triangles, 3 * o.n_triangles, o.n_positions))
         for (uint64_t t = 0;; ++t)  // the first one out of range, for the message
             if (o.triangles[t] >= o.n_positions)
                 throw Invalid(at + ".triangles[" + std::to_string(t / 3) + "]: index " +
@@ -136,27 +143,43 @@ void check_object(const zr_object &o, uint64_t i) {
             at + ".material: values must be >= 0");
 }
 
-// zr_target.rows_done: bands end out of order, and the rows a reader may take are those
-// of the first bands that have all ended.
+// zr_target.on_rows: bands end out of order, and the rows given are those of the first
+// bands that have all ended. The worker that finds rows to give keeps giving while more
+// bands end, so one worker encodes while the others render, and none waits on a lock.
 class FinalRows {
   public:
     FinalRows(const Frame &f, const zr_target &target, int bands)
-        : out_(target.rows_done), band_rows_(f.band_rows), height_(f.height), ended_(out_ ? bands : 0) {}
+        : target_(target), band_rows_(f.band_rows), height_(f.height), ended_(target.on_rows ? bands : 0) {}
 
     void band_ended(int i) {
-        if (!out_) return;
-        std::lock_guard<std::mutex> lock(mutex_);
+        if (!target_.on_rows) return;
+        std::unique_lock<std::mutex> lock(mutex_);
         ended_[size_t(i)] = true;
-        while (prefix_ < ended_.size() && ended_[prefix_]) ++prefix_;
-        __atomic_store_n(out_, int32_t(std::min<size_t>(prefix_ * size_t(band_rows_), size_t(height_))),
-                         __ATOMIC_RELEASE);
+        if (giving_ || stopped_) return;  // the worker giving rows gives this band's too when it returns
+        giving_ = true;
+        for (;;) {
+            while (prefix_ < ended_.size() && ended_[prefix_]) ++prefix_;
+            const int32_t begin = given_, end = int32_t(std::min<size_t>(prefix_ * size_t(band_rows_), size_t(height_)));
+            if (end == begin) break;
+            given_ = end;
+            lock.unlock();
+            const bool stop = target_.on_rows(target_.user, begin, end) != 0;
+            lock.lock();
+            if (stop) {
+                stopped_ = true;
+                throw Cancelled();
+            }
+        }
+        giving_ = false;
     }
 
   private:
-    volatile int32_t *out_;
+    const zr_target &target_;
     int band_rows_, height_;
     std::vector<bool> ended_;
     size_t prefix_ = 0;
+    int32_t given_ = 0;
+    bool giving_ = false, stopped_ = false;
     std::mutex mutex_;
 };
 
@@ -311,10 +334,6 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.stats.sample_buffer = f.n > 1 && f.stats.bands_cleared + 1 < f.bin_start.size() ? 1 : 0;
         if (stats) *stats = f.stats;
     });
-}
-
-extern "C" int32_t zr_rows_done(const zr_target *target) {
-    return target && target->rows_done ? __atomic_load_n(target->rows_done, __ATOMIC_ACQUIRE) : 0;
 }
 
 extern "C" int32_t zr_workspace_new(uint64_t max_bytes, zr_workspace **out, zr_error *err) {

@@ -86,6 +86,27 @@ static void test_bad_input_is_reported_not_fatal(void) {
     CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID);
     CHECK(strstr(err.message, "objects[0].triangles[0]: index 9 out of range (4 positions)") != NULL);
     CHECK(zr_render(NULL, &target, NULL, &err) == ZR_INVALID);
+    /* Every double that is not finite is found wherever it is; the largest and smallest finite pass. */
+    double positions[12];
+    const double odd[5] = {INFINITY, -INFINITY, NAN, -NAN, 1.0 / 0.0};
+    uint32_t quad[6] = {0, 1, 2, 0, 2, 3};
+    s = quad_scene(&object, 8, 8);
+    object.positions = positions;
+    object.triangles = quad;
+    for (int at = 0; at < 12; ++at)
+        for (int k = 0; k < 5; ++k) {
+            memcpy(positions, quad_positions, sizeof positions);
+            positions[at] = odd[k];
+            CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID &&
+                  strstr(err.message, "objects[0].positions: values must be finite") != NULL);
+        }
+    memcpy(positions, quad_positions, sizeof positions);
+    positions[2] = 1.7976931348623157e308, positions[5] = -4.9e-324;
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_OK);
+    quad[5] = 4; /* one past the last position */
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID && strstr(err.message, "triangles[1]: index 4") != NULL);
+    quad[5] = 0xffffffffu;
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID && strstr(err.message, "index 4294967295") != NULL);
     s = quad_scene(&object, 0, 8);
     CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID);
     CHECK(strstr(err.message, "width") != NULL);
@@ -151,20 +172,33 @@ static void test_simd_paths_agree(void) {
     CHECK(zr_render(&s, &target, &stats, &err) == ZR_OK && stats.simd != ZR_SIMD_AUTO);
 }
 
-/* rows_done ends at height when the render succeeds, and a cancelled render leaves it short. */
-static void test_rows_done(void) {
+/* on_rows gets every row once, top to bottom, in runs; a nonzero return stops the render. */
+typedef struct {
+    int32_t next, calls, stop_after;
+} Rows;
+
+static int32_t count_rows(void *user, int32_t begin, int32_t end) {
+    Rows *r = user;
+    if (begin != r->next || end <= begin) failures++;
+    r->next = end;
+    return ++r->calls == r->stop_after;
+}
+
+static void test_rows_are_given_in_order(void) {
     zr_object object;
     zr_scene s = quad_scene(&object, 40, 37);
     uint8_t *rgb = malloc(40 * 37 * 3);
-    volatile int32_t rows = 0;
-    zr_target target = {rgb, NULL, NULL, &rows};
+    Rows rows = {0, 0, 0};
+    zr_target target = {rgb, NULL, NULL, count_rows, &rows};
     zr_error err;
-    CHECK(zr_render(&s, &target, NULL, &err) == ZR_OK && rows == 37 && zr_rows_done(&target) == 37);
-    CHECK(zr_rows_done(NULL) == 0);
-    int32_t cancel = 1;
-    s.cancel = &cancel;
-    rows = 0;
-    CHECK(zr_render(&s, &target, NULL, &err) == ZR_CANCELLED && rows == 0);
+    for (int threads = 1; threads <= 3; ++threads) {
+        s.threads = threads;
+        rows.next = rows.calls = 0;
+        CHECK(zr_render(&s, &target, NULL, &err) == ZR_OK && rows.next == 37 && rows.calls >= 1);
+    }
+    s.threads = 1;
+    rows.next = rows.calls = 0, rows.stop_after = 1;
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_CANCELLED && rows.next > 0 && rows.next < 37 && rows.calls == 1);
     free(rgb);
 }
 
@@ -189,7 +223,7 @@ int main(void) {
     test_bad_input_is_reported_not_fatal();
     test_workspace_reuse_changes_nothing();
     test_simd_paths_agree();
-    test_rows_done();
+    test_rows_are_given_in_order();
     test_convert_white_to_yiq();
     test_sphere_counts();
     if (failures) fprintf(stderr, "%d check(s) failed\n", failures);

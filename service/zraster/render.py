@@ -169,10 +169,10 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
     this CPU has, or "baseline", "avx2", "avx512"; every one gives the same bits. The GIL
     is released while the core runs, so Python threads render in parallel too.
 
-    on_rows: called in this thread, while the core renders the rest on another, with each
-    run of rows of the image that became final (a view of the uint8 image, top to bottom,
-    every row once), e.g. to encode them meanwhile. An exception from it stops the render
-    (by setting cancel, if one was given) and is raised.
+    on_rows: called with each run of rows of the image that became final (a view of the
+    uint8 image, top to bottom, every row once, one call at a time) on one of the core's
+    threads while the others render on, e.g. to encode them meanwhile. An exception from
+    it stops the render and is raised.
     """
     if isinstance(threads, bool) or not isinstance(threads, int) or not 0 <= threads <= 256:
         raise ValueError(f"threads: expected an integer 0 .. 256, got {threads!r}")
@@ -181,8 +181,6 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
     if on_rows is not None and not callable(on_rows):
         raise ValueError(f"on_rows: expected a callable or None, got {on_rows!r}")
     scene = load(scene)
-    if on_rows is not None and cancel is None:
-        cancel = Cancel()  # how a failing on_rows stops the render
     ffi, lib = _core.ffi, _core.lib
     keep: list = []
     packed = _pack(scene, keep, threads, cancel, debug_faces, simd)
@@ -197,54 +195,31 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
     target.rgb8, target.linear, target.depth = views
     stats = ffi.new("zr_stats *")
     err = ffi.new("zr_error *")
+    failed: list = []
+    if on_rows is not None:
+        def give_rows(user, begin: int, end: int) -> int:
+            on_rows(image[begin:end])
+            return 0
+
+        def refuse(exception, value, traceback) -> int:  # cffi's onerror: an exception in give_rows
+            failed.append(value)
+            return 1  # the core stops the render
+
+        target.on_rows = callback = ffi.callback("zr_rows_fn", give_rows, onerror=refuse)
+        keep.append(callback)
     packed.workspace = workspace = _take_workspace()
     try:
-        if on_rows is None:
-            status = lib.zr_render(packed, target, stats, err)
-        else:
-            rows_done = ffi.new("int32_t *")
-            keep.append(rows_done)
-            target.rows_done = rows_done
-            status = _render_streaming(packed, target, stats, err, image, on_rows, cancel)
+        status = lib.zr_render(packed, target, stats, err)
     finally:
         _give_back(workspace)
+    if failed:
+        raise failed[0]
     try:
         _core.check(status, err)
     except ValueError as e:  # a rule only the core can check, e.g. numerically parallel up
         raise SceneError(str(e)) from None
     counts = {f.name: getattr(stats, f.name) for f in fields(Stats) if f.name != "simd"}
     return RenderResult(image, hdr, z, Stats(**counts, simd=_SIMD_NAME[stats.simd]))
-
-
-# How often the caller looks for newly final rows while it waits for them.
-_POLL_SECONDS = 0.0002
-
-
-def _render_streaming(packed, target, stats, err, image: np.ndarray, on_rows, cancel: Cancel) -> int:
-    """zr_render on a helper thread, while this one hands on_rows each run of final rows."""
-    lib = _core.lib
-    status: list = []
-    worker = threading.Thread(target=lambda: status.append(lib.zr_render(packed, target, stats, err)),
-                              name="zraster-render", daemon=True)
-    worker.start()
-    given = 0
-    try:
-        while True:
-            ended = not worker.is_alive()
-            ready = lib.zr_rows_done(target)  # after `ended`: once the render has ended, this is its last count
-            if ready > given:
-                on_rows(image[given:ready])
-                given = ready
-            elif ended:
-                break
-            else:
-                worker.join(_POLL_SECONDS)
-    except BaseException:
-        cancel.set()
-        worker.join()
-        raise
-    worker.join()
-    return status[0]
 
 
 def render(scene, *, threads: int = 0, cancel: Cancel | None = None) -> np.ndarray:

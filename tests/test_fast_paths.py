@@ -326,7 +326,9 @@ def test_rows_reach_on_rows_once_each_top_to_bottom():
     result = zraster.render_result(doc, threads=2, on_rows=lambda rows: runs.append(rows.copy()))
     assert runs and all(len(r) > 0 for r in runs)
     np.testing.assert_array_equal(np.concatenate(runs), result.image)
-    np.testing.assert_array_equal(result.image, zraster.render(doc))
+    plain = zraster.render_result(doc)
+    np.testing.assert_array_equal(result.image, plain.image)
+    assert result.stats.seconds_on_rows > 0 and plain.stats.seconds_on_rows == 0
 
 
 def test_a_failing_on_rows_stops_the_render_and_is_raised():

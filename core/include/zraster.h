@@ -177,20 +177,22 @@ typedef struct zr_stats {
                                      samples), at their largest */
     double seconds_setup;         /* lights, matrices, vertex transform */
     double seconds_cull_clip;     /* back faces, view volume, clipping */
-    /* The bands are rasterized, shaded and resolved in parallel: these three split
-     * that phase's wall time in proportion to the workers' time in each stage. */
+    /* The bands are rasterized, shaded and resolved in parallel, and their rows given
+     * to zr_target.on_rows: these four split that phase's wall time in proportion to
+     * the workers' time in each. */
     double seconds_raster;        /* coverage and depth buffer */
     double seconds_shade;         /* illumination of the visible samples */
     double seconds_resolve;       /* sample averaging and encoding */
+    double seconds_on_rows;       /* in the caller's on_rows */
 } zr_stats;
 
-/* Where a render writes; each buffer is W*H pixels, row 0 at the top. */
 /* Rows [begin, end) became final in every output. Called top to bottom, each row once,
  * never twice at once, on one of the render's threads while the others render on, so a
  * caller can encode the image meanwhile. A nonzero return stops the render, which then
  * returns ZR_CANCELLED. */
 typedef int32_t (*zr_rows_fn)(void *user, int32_t begin, int32_t end);
 
+/* Where a render writes; each buffer is W*H pixels, row 0 at the top. */
 typedef struct zr_target {
     uint8_t *rgb8;  /* required: 3 bytes per pixel, the encoded image */
     float *linear;  /* or NULL: 3 floats per pixel, the unclamped mean intensity */

@@ -163,8 +163,10 @@ class FinalRows {
             if (end == begin) break;
             given_ = end;
             lock.unlock();
+            Clock::time_point start = Clock::now();
             const bool stop = target_.on_rows(target_.user, begin, end) != 0;
             lock.lock();
+            seconds_ += std::chrono::duration<double>(Clock::now() - start).count();
             if (stop) {
                 stopped_ = true;
                 throw Cancelled();
@@ -173,12 +175,15 @@ class FinalRows {
         giving_ = false;
     }
 
+    double seconds() const { return seconds_; }  // in on_rows, once the workers have ended
+
   private:
     const zr_target &target_;
     int band_rows_, height_;
     std::vector<bool> ended_;
     size_t prefix_ = 0;
     int32_t given_ = 0;
+    double seconds_ = 0;
     bool giving_ = false, stopped_ = false;
     std::mutex mutex_;
 };
@@ -236,12 +241,14 @@ void run_bands(Frame &f, const zr_target &target) {
     for (const Band &b : band)
         f.stats.memory_bands += b.depth.capacity() * sizeof(double) + b.owner.capacity() * sizeof(uint32_t) +
                                 (b.pixel_sum.capacity() + b.row_color.capacity()) * sizeof(dvec3);
+    busy += final_rows.seconds();
     double scale = busy > 0 ? wall / busy : 0;
     for (const Band &b : band) {
         f.stats.seconds_raster += b.seconds_raster * scale;
         f.stats.seconds_shade += b.seconds_shade * scale;
         f.stats.seconds_resolve += b.seconds_resolve * scale;
     }
+    f.stats.seconds_on_rows = final_rows.seconds() * scale;
 }
 
 // The lighting's instruction set: the one asked for, if this CPU has it.

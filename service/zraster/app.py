@@ -186,7 +186,7 @@ def _convert_request(body: bytes, keys: tuple[str, ...]) -> dict:
 def _server_timing(parse: float, stats, encode_s: float) -> str:
     parts = [("parse", parse), ("setup", stats.seconds_setup), ("cull_clip", stats.seconds_cull_clip),
              ("raster", stats.seconds_raster), ("shade", stats.seconds_shade),
-             ("resolve", stats.seconds_resolve), ("encode", encode_s)]
+             ("resolve", stats.seconds_resolve), ("encode", stats.seconds_on_rows + encode_s)]
     return ", ".join(f"{name};dur={seconds * 1e3:.3f}" for name, seconds in parts)
 
 

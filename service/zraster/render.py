@@ -51,6 +51,7 @@ class Stats:
     seconds_raster: float
     seconds_shade: float
     seconds_resolve: float
+    seconds_on_rows: float
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}

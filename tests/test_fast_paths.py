@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 import zraster
 from zraster import _core
 from zraster.render import _pack
+from zraster.scene import Base64Text
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = int(os.environ.get("ZRASTER_STRESS_EXAMPLES", "25"))
@@ -225,6 +226,8 @@ def same_document(fast, slow) -> bool:
         return isinstance(slow, dict) and fast.keys() == slow.keys() and all(same_document(fast[k], slow[k]) for k in fast)
     if isinstance(fast, list):
         return isinstance(slow, list) and len(fast) == len(slow) and all(map(same_document, fast, slow))
+    if isinstance(fast, Base64Text):  # a big base64 string, decoded on the way
+        return type(slow) is str and str(fast) == slow and bytes(fast.decoded) == base64.b64decode(slow, validate=True)
     return type(fast) is type(slow) and (fast == slow or fast != fast and slow != slow)
 
 
@@ -267,6 +270,73 @@ def test_the_fast_json_path_takes_the_big_arrays_of_a_real_scene():
     np.testing.assert_array_equal(scene.objects[0].positions, positions)
 
 
+@st.composite
+def base64_values(draw):
+    """A "base64" value as JSON text: mostly big and canonical, or spoiled in a way the
+    fast path must leave to json and binascii."""
+    data = draw(st.binary(min_size=150, max_size=400))
+    text = base64.b64encode(data).decode()
+    spoil = draw(st.sampled_from(["", "escaped slash", "newline escape", "space", "star", "padding", "short", "number"]))
+    if spoil == "escaped slash":
+        text = text[:50] + "\\/" + text[50:]
+    elif spoil == "newline escape":
+        text = text[:40] + "\\n" + text[40:]
+    elif spoil == "space":
+        text = text[:60] + " " + text[60:]
+    elif spoil == "star":
+        text = text[:-8] + "*" + text[-7:]
+    elif spoil == "padding":
+        text = text.rstrip("=") + "==="
+    elif spoil == "short":
+        text = text[:8]
+    return "12" if spoil == "number" else '"' + text + '"'
+
+
+@settings(max_examples=EXAMPLES * 4, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+          derandomize=os.environ.get("ZRASTER_STRESS_RANDOM") is None)
+@given(base64_values(), st.sampled_from(["", " ", "\n\t "]), st.sampled_from([
+    '{"dtype": "uint32", "shape": [1, 3], "base64": %s}',  # where binary arrays have it
+    '{"base64"%s: %s}',  # the spaces around the colon vary here instead
+    '"\\"base64\\": %s"',  # inside a string: escaped quotes
+    '"\\\\"base64": %s',  # an escaped backslash, then a real quote: not valid JSON
+    '["base64", %s]',  # not a key
+    '{"a": "b" "base64": %s}',  # bad JSON around it
+]), st.booleans())
+def test_the_fast_path_reads_base64_strings_as_json_does(value, space, context, twice):
+    from zraster.scene import FAST_JSON_BYTES, parse_json, parse_scene_json
+    if context.count("%s") == 2:
+        part = context % (space, value)
+    else:
+        part = context.replace(": %s", ":" + space + "%s") % value
+    text = '{"pad": "' + "x" * FAST_JSON_BYTES + '", "v": [' + part + (", " + part if twice else "") + "]}"
+    try:
+        slow = parse_json(text.encode())
+    except zraster.SceneError as e:
+        with pytest.raises(zraster.SceneError) as fast_error:
+            parse_scene_json(text.encode())
+        assert str(fast_error.value) == str(e)
+        return
+    assert same_document(parse_scene_json(text.encode()), slow)
+
+
+def test_a_scene_of_base64_arrays_loads_as_the_slow_path_does():
+    rng = np.random.default_rng(11)
+    positions, triangles = rng.normal(size=(300, 3)), rng.integers(0, 300, (400, 3)).astype(np.uint32)
+    mesh = {key: {"dtype": a.dtype.name, "shape": list(a.shape), "base64": base64.b64encode(a.tobytes()).decode()}
+            for key, a in (("positions", positions), ("normals", positions[::-1].copy()), ("triangles", triangles))}
+    text = json.dumps({"width": 32, "height": 24, "objects": [{"mesh": mesh}] * 40}).encode()
+    assert len(text) > (1 << 16)  # the fast path runs
+    fast, slow = zraster.load(text), zraster.load(json.loads(text))
+    for a, b in zip(fast.objects, slow.objects):
+        np.testing.assert_array_equal(a.positions, b.positions)
+        np.testing.assert_array_equal(a.normals, b.normals)
+        np.testing.assert_array_equal(a.triangles, b.triangles)
+    np.testing.assert_array_equal(fast.objects[0].positions, positions)
+    spoiled = text.replace(mesh["triangles"]["base64"][:8].encode(), b"AAA*AAAA", 1)
+    with pytest.raises(zraster.SceneError, match=r"objects\[0\]\.mesh\.triangles\.base64: not valid base64"):
+        zraster.load(spoiled)
+
+
 @settings(max_examples=EXAMPLES * 8, deadline=None, derandomize=os.environ.get("ZRASTER_STRESS_RANDOM") is None)
 @given(st.one_of(st.binary(max_size=64).map(lambda b: base64.b64encode(b).decode()),
                  st.text(alphabet="ABCDab01+/=\n -_*", max_size=24)))
@@ -292,7 +362,8 @@ def test_the_core_takes_canonical_base64_and_refuses_the_rest():
     data = np.random.default_rng(5).integers(0, 256, 3 * 100_000 + 2, dtype=np.uint8).tobytes()
     assert core(base64.b64encode(data)) == data
     assert core(b"AB==") == b"\x00" and core(b"AAA=") == b"\x00\x00" and core(b"") == b""
-    for other in (b"AAAA=", b"A===", b"====", b"AA=A", b"AAA", b"AA AA", b"AA\nAA=="):  # Python decides these
+    for other in (b"AAAA=", b"A===", b"====", b"AA=A", b"AAA", b"AA AA", b"AA\nAA==",  # Python decides these
+                  b"AA*A" + b"AAAA" * 50, b"AAAA" * 50 + b"=AAA" + b"AAAA", b"AAAA" * 50 + b"A\x80AA"):
         assert core(other) is None
 
 

@@ -193,13 +193,24 @@ extern "C" int32_t zr_base64_decode(const char *text, uint64_t length, uint8_t *
         uint64_t padding = length == 0 ? 0 : (p[length - 1] == '=') + (length > 1 && p[length - 1] == '=' && p[length - 2] == '=');
         uint64_t bytes = length / 4 * 3 - padding;
         if (bytes > capacity) throw zr::Invalid("base64: out too small");
+        // Every group before the last has no padding: no branch per byte there.
+        const uint64_t body = length == 0 ? 0 : length - 4;
+        uint32_t outside = 0;
         uint64_t o = 0;
-        for (uint64_t i = 0; i < length; i += 4) {
-            const bool last = i + 4 == length;
+        for (uint64_t i = 0; i < body; i += 4, o += 3) {
+            const uint32_t a = zr::kBase64[p[i]], b = zr::kBase64[p[i + 1]], c = zr::kBase64[p[i + 2]],
+                           d = zr::kBase64[p[i + 3]];
+            outside |= a | b | c | d;  // 64: a byte outside the alphabet
+            const uint32_t group = a << 18 | b << 12 | c << 6 | d;
+            out[o] = uint8_t(group >> 16), out[o + 1] = uint8_t(group >> 8), out[o + 2] = uint8_t(group);
+        }
+        if (outside & 64) throw zr::Invalid("base64: not base64");
+        if (length) {  // the last group, where '=' may pad
+            const uint64_t i = body;
             uint32_t v[4];
             for (int k = 0; k < 4; ++k) {
                 v[k] = zr::kBase64[p[i + k]];
-                if (v[k] == 64 && !(last && p[i + k] == '=' && k >= 4 - int(padding))) throw zr::Invalid("base64: not base64");
+                if (v[k] == 64 && !(p[i + k] == '=' && k >= 4 - int(padding))) throw zr::Invalid("base64: not base64");
                 if (v[k] == 64) v[k] = 0;
             }
             uint32_t group = v[0] << 18 | v[1] << 12 | v[2] << 6 | v[3];

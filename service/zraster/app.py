@@ -112,12 +112,13 @@ async def json_body(request: Request) -> bytes:
         raise ApiError(415, "unsupported_media_type",
                        f"the body must be JSON (Content-Type: application/json), got {content_type or 'no Content-Type'}")
     cap = _refuse_declared_excess(request, required=False)
-    body = bytearray()
+    chunks, size = [], 0
     async for chunk in request.stream():
-        body += chunk
-        if len(body) > cap:
+        chunks.append(chunk)
+        size += len(chunk)
+        if size > cap:
             raise ApiError(413, "too_large", f"the body exceeds the limit of {cap} bytes")
-    return bytes(body)
+    return b"".join(chunks)  # one copy
 
 
 async def scene_body(request: Request) -> tuple[bytes, dict]:

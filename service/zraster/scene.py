@@ -13,6 +13,7 @@ import binascii
 import json
 import math
 import os
+import threading
 from collections.abc import Mapping  # not typing's: its isinstance costs a detour
 from dataclasses import dataclass, field
 from typing import Any
@@ -114,24 +115,29 @@ class Scene:
 
 # ---- reading the document ------------------------------------------------------
 
-_B64_ALPHABET = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/"
-
-
-def _strict_b64decode(text: str) -> bytes | bytearray:
-    """base64.b64decode(validate=True), whose check is a regular expression (0.1 s for
-    20 MB): canonical base64 is decoded by the core at memory speed; any other text by
-    binascii, after the alphabet is checked by bytes.translate."""
-    data = text.encode("ascii")  # UnicodeEncodeError is a ValueError
+def _core_b64decode(data) -> bytearray | None:
+    """Canonical base64 decoded by the core at memory speed; None for any other text."""
     ffi, lib = _core.ffi, _core.lib
     out = bytearray(len(data) // 4 * 3)
     written, err = ffi.new("uint64_t *"), ffi.new("zr_error *")
-    if lib.zr_base64_decode(ffi.from_buffer(data), len(data), ffi.from_buffer(out), len(out), written, err) == lib.ZR_OK:
-        del out[written[0]:]
+    if lib.zr_base64_decode(ffi.from_buffer(data), len(data), ffi.from_buffer(out), len(out), written, err) != lib.ZR_OK:
+        return None
+    del out[written[0]:]
+    return out
+
+
+def _strict_b64decode(text: str | Base64Text) -> bytes | bytearray:
+    """base64.b64decode(validate=True): canonical base64 is decoded by the core at memory
+    speed; any other text by Python itself, whose verdict it is."""
+    if isinstance(text, Base64Text):
+        return text.decoded
+    data = text.encode("ascii")  # UnicodeEncodeError is a ValueError
+    out = _core_b64decode(data)
+    if out is not None:
         return out
-    body = data.rstrip(b"=")
-    if len(data) - len(body) > 2 or body.translate(None, _B64_ALPHABET):
-        raise ValueError("not base64")
-    return binascii.a2b_base64(data)
+    import base64  # only for text the core refuses
+
+    return base64.b64decode(data, validate=True)
 
 
 def _reject_constant(name: str):
@@ -183,29 +189,99 @@ def _number_rows(text: bytes) -> list[tuple[int, int, np.ndarray]]:
     return rows
 
 
+class Base64Text:
+    """A big base64 string of a scene's text, as the fast path hands it on: its text and
+    the bytes the core decoded from it (a numpy array stands for a list of rows likewise)."""
+
+    __slots__ = ("text", "decoded")
+
+    def __init__(self, text: memoryview, decoded: bytearray):
+        self.text, self.decoded = text, decoded
+
+    def __str__(self) -> str:
+        return str(self.text, "ascii")
+
+
+_MIN_BASE64 = 256
+
+
+def _base64_strings(text: bytes) -> list[tuple[int, int, Base64Text]]:
+    """(begin, end, string) of the value of every "base64" key that is canonical base64
+    of at least _MIN_BASE64 characters with no escape in it. An unescaped quote followed
+    by base64" and a colon opens a key in any valid JSON: inside a string the quote would
+    be escaped, and after one, a letter cannot follow."""
+    spans = _base64_spans(text)
+    decoded: list = [None] * len(spans)
+
+    def decode(indices):
+        for i in indices:
+            decoded[i] = _core_b64decode(memoryview(text)[spans[i][0] + 1:spans[i][1] - 1])
+
+    # The core releases the GIL: a second thread decodes every other string.
+    helper = threading.Thread(target=decode, args=(range(1, len(spans), 2),)) if len(spans) > 1 else None
+    if helper:
+        helper.start()
+    decode(range(0, len(spans), 2 if helper else 1))
+    if helper:
+        helper.join()
+    return [(begin, end, Base64Text(memoryview(text)[begin + 1:end - 1], raw))
+            for (begin, end), raw in zip(spans, decoded) if raw is not None]
+
+
+def _base64_spans(text: bytes) -> list[tuple[int, int]]:
+    found, at = [], text.find(b'"base64"')
+    while at != -1:
+        slashes = 0
+        while at - slashes > 0 and text[at - slashes - 1] == 0x5C:  # backslashes before the quote
+            slashes += 1
+        colon = _skip_space(text, at + 8)
+        start = _skip_space(text, colon + 1) + 1
+        close = text.find(b'"', start)
+        if (slashes % 2 == 0 and text[colon:colon + 1] == b":" and text[start - 1:start] == b'"' and close != -1
+                and close - start >= _MIN_BASE64 and text.find(b"\\", start, close) == -1):
+            found.append((start - 1, close + 1))
+        at = text.find(b'"base64"', max(at + 8, close + 1 if close != -1 else at + 8))
+    return found
+
+
+def _skip_space(text: bytes, at: int) -> int:
+    while text[at:at + 1] in (b" ", b"\t", b"\n", b"\r"):
+        at += 1
+    return at
+
+
 def parse_scene_json(text: str | bytes) -> Any:
-    """parse_json, with the big number arrays read by the core: the same document, the
-    same errors (any text the fast path does not take whole goes to parse_json)."""
+    """parse_json, with the big number arrays and base64 strings read by the core: the
+    same document, the same errors (any text the fast path does not take whole goes to
+    parse_json)."""
     original = text
     if len(text) < FAST_JSON_BYTES:
         return parse_json(original)
     if isinstance(text, str):
         text = text.encode("utf-8", "surrogatepass")
     rows = _number_rows(text)
-    if not rows:
+    strings = _base64_strings(text)
+    if not rows and not strings:
         return parse_json(original)
-    # Each array becomes {"<key>": i} in the text json sees; the key cannot be guessed.
+    # Each array becomes {"<key>": i}, each string "<key>:i", in the text json sees; the
+    # key cannot be guessed.
     key = "\\u0000zraster-" + os.urandom(8).hex()  # JSON text: \u0000 is a NUL character
+    spans = sorted([(begin, end, b'{"%s": %d}' % (key.encode(), i)) for i, (begin, end, _) in enumerate(rows)] +
+                   [(begin, end, b'"%s:%d"' % (key.encode(), i)) for i, (begin, end, _) in enumerate(strings)])
     pieces, at = [], 0
-    for i, (begin, end, _) in enumerate(rows):
-        pieces += [text[at:begin], b'{"%s": %d}' % (key.encode(), i)]
+    for begin, end, placeholder_text in spans:
+        pieces += [text[at:begin], placeholder_text]
         at = end
     pieces.append(text[at:])
     placeholder = json.loads('"' + key + '"')
+    string_placeholder = placeholder + ":"
 
     def pairs_hook(pairs):
         if len(pairs) == 1 and pairs[0][0] == placeholder:
             return rows[pairs[0][1]][2]
+        for i, (name, value) in enumerate(pairs):
+            if type(value) is str and value.startswith(string_placeholder):
+                pairs[i] = (name, strings[int(value[len(string_placeholder):])][2])
         return _unique_keys(pairs)
 
     try:
@@ -286,7 +362,7 @@ def _kind(value: Any) -> str:
         return "null"
     if isinstance(value, bool):
         return "true" if value else "false"
-    if isinstance(value, str):
+    if isinstance(value, (str, Base64Text)):
         return "a string"
     if isinstance(value, Mapping):
         return "an object"
@@ -393,7 +469,7 @@ class _Reader:
         if (not isinstance(shape, (list, tuple)) or len(shape) != 2 or shape[1] != 3
                 or isinstance(shape[0], bool) or not isinstance(shape[0], int) or shape[0] < 0):
             raise SceneError(f"{path}.shape: expected [N, 3] with N >= 0, got {shape!r}")
-        if not isinstance(d["base64"], str):
+        if not isinstance(d["base64"], (str, Base64Text)):
             raise SceneError(f"{path}.base64: expected a string, got {_kind(d['base64'])}")
         try:
             raw = _strict_b64decode(d["base64"])

@@ -231,27 +231,36 @@ def same_document(fast, slow) -> bool:
     return type(fast) is type(slow) and (fast == slow or fast != fast and slow != slow)
 
 
-@settings(max_examples=EXAMPLES * 4, deadline=None, suppress_health_check=[HealthCheck.too_slow],
-          derandomize=os.environ.get("ZRASTER_STRESS_RANDOM") is None)
-@given(number_rows(), SPACE, SPACE, st.sampled_from(['"[[1, 2, 3]]"', '"\\"[[1, 2, 3]]"', '"a\\\\"']), st.booleans())
-def test_the_fast_json_path_reads_every_text_as_json_does(rows_corrupt, space, inner, string, three_deep):
-    from zraster.scene import FAST_JSON_BYTES, parse_json, parse_scene_json
-    rows, corrupt = rows_corrupt
-    array = "[" + space + ("," + space).join("[" + inner + ("," + inner).join(r) + inner + "]" for r in rows) + space + "]"
-    if three_deep:
-        array = "[" + array + "]"
-    pad = "x" * FAST_JSON_BYTES  # a big text: the fast path runs
-    text = '{"s": ' + string + ', "pad": "' + pad + '", "mesh": {"positions": ' + array + ', "more": [' + array + "]}}"
+def read_as_json_does(text: str):
+    """parse_scene_json gives parse_json's document, or its very error (then None)."""
+    from zraster.scene import parse_json, parse_scene_json
     try:
         slow = parse_json(text.encode())
     except zraster.SceneError as e:
         with pytest.raises(zraster.SceneError) as fast_error:
             parse_scene_json(text.encode())
         assert str(fast_error.value) == str(e)
-        return
+        return None
     fast = parse_scene_json(text.encode())
     assert same_document(fast, slow)
     assert same_document(parse_scene_json(text), slow)  # str input too
+    return fast
+
+
+@settings(max_examples=EXAMPLES * 4, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+          derandomize=os.environ.get("ZRASTER_STRESS_RANDOM") is None)
+@given(number_rows(), SPACE, SPACE, st.sampled_from(['"[[1, 2, 3]]"', '"\\"[[1, 2, 3]]"', '"a\\\\"']), st.booleans())
+def test_the_fast_json_path_reads_every_text_as_json_does(rows_corrupt, space, inner, string, three_deep):
+    from zraster.scene import FAST_JSON_BYTES
+    rows, corrupt = rows_corrupt
+    array = "[" + space + ("," + space).join("[" + inner + ("," + inner).join(r) + inner + "]" for r in rows) + space + "]"
+    if three_deep:
+        array = "[" + array + "]"
+    pad = "x" * FAST_JSON_BYTES  # a big text: the fast path runs
+    text = '{"s": ' + string + ', "pad": "' + pad + '", "mesh": {"positions": ' + array + ', "more": [' + array + "]}}"
+    fast = read_as_json_does(text)
+    if fast is None:
+        return
     positions = fast["mesh"]["positions"]
     if not corrupt:  # the core took it
         assert isinstance(positions[0] if three_deep else positions, np.ndarray)
@@ -303,20 +312,13 @@ def base64_values(draw):
     '{"a": "b" "base64": %s}',  # bad JSON around it
 ]), st.booleans())
 def test_the_fast_path_reads_base64_strings_as_json_does(value, space, context, twice):
-    from zraster.scene import FAST_JSON_BYTES, parse_json, parse_scene_json
+    from zraster.scene import FAST_JSON_BYTES
     if context.count("%s") == 2:
         part = context % (space, value)
     else:
         part = context.replace(": %s", ":" + space + "%s") % value
     text = '{"pad": "' + "x" * FAST_JSON_BYTES + '", "v": [' + part + (", " + part if twice else "") + "]}"
-    try:
-        slow = parse_json(text.encode())
-    except zraster.SceneError as e:
-        with pytest.raises(zraster.SceneError) as fast_error:
-            parse_scene_json(text.encode())
-        assert str(fast_error.value) == str(e)
-        return
-    assert same_document(parse_scene_json(text.encode()), slow)
+    read_as_json_does(text)
 
 
 def test_a_scene_of_base64_arrays_loads_as_the_slow_path_does():

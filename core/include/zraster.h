@@ -36,7 +36,8 @@
  *   run at once on different threads, as long as they do not write the same
  *   output buffers. One call splits its image into bands of rows rendered by
  *   zr_scene.threads workers; the partition does not depend on the thread
- *   count, so neither does a single bit of the image.
+ *   count, so neither does a single bit of the image. The one callback,
+ *   zr_target.on_rows, runs on one of those workers, one call at a time.
  */
 #ifndef ZRASTER_H
 #define ZRASTER_H

@@ -207,9 +207,7 @@ _MIN_BASE64 = 256
 
 def _base64_strings(text: bytes) -> list[tuple[int, int, Base64Text]]:
     """(begin, end, string) of the value of every "base64" key that is canonical base64
-    of at least _MIN_BASE64 characters with no escape in it. An unescaped quote followed
-    by base64" and a colon opens a key in any valid JSON: inside a string the quote would
-    be escaped, and after one, a letter cannot follow."""
+    of at least _MIN_BASE64 characters with no escape in it."""
     spans = _base64_spans(text)
     decoded: list = [None] * len(spans)
 
@@ -229,19 +227,40 @@ def _base64_strings(text: bytes) -> list[tuple[int, int, Base64Text]]:
 
 
 def _base64_spans(text: bytes) -> list[tuple[int, int]]:
-    found, at = [], text.find(b'"base64"')
-    while at != -1:
-        slashes = 0
-        while at - slashes > 0 and text[at - slashes - 1] == 0x5C:  # backslashes before the quote
-            slashes += 1
-        colon = _skip_space(text, at + 8)
-        start = _skip_space(text, colon + 1) + 1
-        close = text.find(b'"', start)
-        if (slashes % 2 == 0 and text[colon:colon + 1] == b":" and text[start - 1:start] == b'"' and close != -1
-                and close - start >= _MIN_BASE64 and text.find(b"\\", start, close) == -1):
-            found.append((start - 1, close + 1))
-        at = text.find(b'"base64"', max(at + 8, close + 1 if close != -1 else at + 8))
+    """Walks the text's strings from quote to quote (memchr: number arrays hold none), for
+    a "base64" key and its value. A text of many small strings has no big base64 worth
+    it: the walk gives up after one string per 256 bytes, leaving the rest to json."""
+    found, budget = [], len(text) // 256 + 64
+    at = text.find(b'"')
+    while at != -1 and budget:
+        budget -= 1
+        close = _string_end(text, at)
+        if close == -1:
+            break
+        if close - at == 7 and text[at + 1:close] == b"base64":
+            colon = _skip_space(text, close + 1)
+            start = _skip_space(text, colon + 1)
+            if text[colon:colon + 1] == b":" and text[start:start + 1] == b'"':
+                close = _string_end(text, start)
+                if close == -1:
+                    break
+                if close - start - 1 >= _MIN_BASE64 and text.find(b"\\", start, close) == -1:
+                    found.append((start, close + 1))
+        at = text.find(b'"', close + 1)
     return found
+
+
+def _string_end(text: bytes, at: int) -> int:
+    """The closing quote of the string opened at text[at], or -1."""
+    quote = text.find(b'"', at + 1)
+    while quote != -1:
+        before = quote
+        while text[before - 1] == 0x5C:  # backslashes: an odd number escapes the quote
+            before -= 1
+        if (quote - before) % 2 == 0:
+            return quote
+        quote = text.find(b'"', quote + 1)
+    return -1
 
 
 def _skip_space(text: bytes, at: int) -> int:

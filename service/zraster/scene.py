@@ -9,8 +9,6 @@ times is parsed once. Anything that breaks the scene format raises ``SceneError`
 
 from __future__ import annotations
 
-import binascii
-import json
 import math
 import os
 import threading
@@ -155,6 +153,8 @@ def _unique_keys(pairs):
 
 def parse_json(text: str | bytes) -> Any:
     """JSON as the scene format reads it: no NaN or Infinity, no duplicate keys."""
+    import json  # here, not at import: a scene given as a dict never needs it (~2 ms of a cold start)
+
     try:
         return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as e:
@@ -292,6 +292,8 @@ def parse_scene_json(text: str | bytes) -> Any:
         pieces += [text[at:begin], placeholder_text]
         at = end
     pieces.append(text[at:])
+    import json
+
     placeholder = json.loads('"' + key + '"')
     string_placeholder = placeholder + ":"
 
@@ -492,7 +494,7 @@ class _Reader:
             raise SceneError(f"{path}.base64: expected a string, got {_kind(d['base64'])}")
         try:
             raw = _strict_b64decode(d["base64"])
-        except (binascii.Error, ValueError):
+        except ValueError:  # binascii.Error is one
             raise SceneError(f"{path}.base64: not valid base64") from None
         item = np.dtype(dtype).newbyteorder("<")
         if len(raw) != shape[0] * 3 * item.itemsize:

@@ -4,6 +4,10 @@
 
 #include <glm/gtc/matrix_transform.hpp>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -136,6 +140,20 @@ void transform_vertex(const Frame &f, const Placed &at, const zr_object &o, size
     if (!(v.code & (kNear | kGuard))) project_vertex(f, v);  // only these are ever projected
 }
 
+// A vertex array bigger than the caches is written once and read again only by the cull
+// pass: streaming stores skip reading each line in before overwriting it (half the traffic).
+void store_vertex(Vertex &dst, const Vertex &src, bool stream) {
+#if defined(__SSE2__)
+    if (stream) {
+        const __m128i *from = reinterpret_cast<const __m128i *>(&src);
+        __m128i *to = reinterpret_cast<__m128i *>(&dst);
+        for (size_t k = 0; k < sizeof(Vertex) / sizeof(__m128i); ++k) _mm_stream_si128(to + k, _mm_load_si128(from + k));
+        return;
+    }
+#endif
+    dst = src;
+}
+
 }  // namespace
 
 void transform_objects(Frame &f) {
@@ -163,16 +181,22 @@ void transform_objects(Frame &f) {
         face_weighted_normals(f, o, f.derived_normal.data() + at.first_vertex);
     }
     // Vertices are independent: the workers share them out across objects.
+    const bool stream = f.vertices.size() * sizeof(Vertex) > (size_t(16) << 20);
     parallel_for(f.threads, f.vertices.size(), 16384, [&](size_t begin, size_t end) {
         check_cancel(f.scene);
         if (begin == end) return;  // no objects placed: nothing to look up
         PlacedCursor<uint32_t> objects(f.placed, &Placed::first_vertex, begin);
+        Vertex v;
         for (size_t i = begin; i < end; ++i) {
             const Placed &at = objects(i);
             const zr_object &o = f.scene.objects[at.object];
             const dvec3 *derived = o.normals ? nullptr : f.derived_normal.data() + at.first_vertex;
-            transform_vertex(f, at, o, i - at.first_vertex, derived, f.vertices[i]);
+            transform_vertex(f, at, o, i - at.first_vertex, derived, v);
+            store_vertex(f.vertices[i], v, stream);
         }
+#if defined(__SSE2__)
+        _mm_sfence();  // streamed stores are weakly ordered: done before the workers join
+#endif
     });
 }
 

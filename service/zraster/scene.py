@@ -795,10 +795,8 @@ def _det3(m) -> float:
 
 def compose_trs(t, angles, s) -> np.ndarray:
     """T * Rz * Ry * Rx * S, rotations by the right-hand rule."""
-    m = np.eye(4)
-    m[:3, :3] = np.diag(s) if not any(angles) else rotation_scale(angles, s)  # the same bits, unrotated
-    m[:3, 3] = t
-    return m
+    r = rotation_scale(angles, s) if any(angles) else ((s[0], 0, 0), (0, s[1], 0), (0, 0, s[2]))  # the same bits
+    return np.array(((*r[0], t[0]), (*r[1], t[1]), (*r[2], t[2]), (0, 0, 0, 1)), dtype=np.float64)
 
 
 def rotation_scale(angles, s) -> list:

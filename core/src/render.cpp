@@ -206,17 +206,16 @@ void run_bands(Frame &f, const zr_target &target) {
                     clear_band(f, b, target);
                     b.cleared++;
                     b.seconds_resolve += std::chrono::duration<double>(Clock::now() - t0).count();
-                    final_rows.band_ended(i);
-                    continue;
+                } else {
+                    raster_band(f, b, target.depth != nullptr);
+                    Clock::time_point t1 = Clock::now();
+                    shade_band(f, b, target);
+                    Clock::time_point t2 = Clock::now();
+                    resolve_band(f, b, target);
+                    b.seconds_raster += std::chrono::duration<double>(t1 - t0).count();
+                    b.seconds_shade += std::chrono::duration<double>(t2 - t1).count();
+                    b.seconds_resolve += std::chrono::duration<double>(Clock::now() - t2).count();
                 }
-                raster_band(f, b, target.depth != nullptr);
-                Clock::time_point t1 = Clock::now();
-                shade_band(f, b, target);
-                Clock::time_point t2 = Clock::now();
-                resolve_band(f, b, target);
-                b.seconds_raster += std::chrono::duration<double>(t1 - t0).count();
-                b.seconds_shade += std::chrono::duration<double>(t2 - t1).count();
-                b.seconds_resolve += std::chrono::duration<double>(Clock::now() - t2).count();
                 final_rows.band_ended(i);
             }
         } catch (...) {

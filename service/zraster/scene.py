@@ -209,11 +209,13 @@ def _base64_strings(text: bytes) -> list[tuple[int, int, Base64Text]]:
     """(begin, end, string) of the value of every "base64" key that is canonical base64
     of at least _MIN_BASE64 characters with no escape in it."""
     spans = _base64_spans(text)
+    view = memoryview(text)
+    contents = [view[begin + 1:end - 1] for begin, end in spans]  # inside the quotes
     decoded: list = [None] * len(spans)
 
     def decode(indices):
         for i in indices:
-            decoded[i] = _core_b64decode(memoryview(text)[spans[i][0] + 1:spans[i][1] - 1])
+            decoded[i] = _core_b64decode(contents[i])
 
     # The core releases the GIL: a second thread decodes every other string.
     helper = threading.Thread(target=decode, args=(range(1, len(spans), 2),)) if len(spans) > 1 else None
@@ -222,8 +224,8 @@ def _base64_strings(text: bytes) -> list[tuple[int, int, Base64Text]]:
     decode(range(0, len(spans), 2 if helper else 1))
     if helper:
         helper.join()
-    return [(begin, end, Base64Text(memoryview(text)[begin + 1:end - 1], raw))
-            for (begin, end), raw in zip(spans, decoded) if raw is not None]
+    return [(begin, end, Base64Text(content, raw))
+            for (begin, end), content, raw in zip(spans, contents, decoded) if raw is not None]
 
 
 def _base64_spans(text: bytes) -> list[tuple[int, int]]:

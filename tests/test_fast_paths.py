@@ -311,7 +311,7 @@ def base64_values(draw):
     '"\\\\"base64": %s',  # an escaped backslash, then a real quote: not valid JSON
     '["base64", %s]',  # not a key
     '{"k": "x\\\\", "base64": %s}',  # a string ending in an escaped backslash, then the key
-    '{"k": ["' + '", "'.join(["a"] * 400) + '"], "base64": %s}',  # more strings than the walk looks at
+    '{"k": ["' + '", "'.join(["a"] * 400) + '"], "base64": %s}',  # many small strings before the key
     '{"a": "b" "base64": %s}',  # bad JSON around it
 ]), st.booleans())
 def test_the_fast_path_reads_base64_strings_as_json_does(value, space, context, twice):

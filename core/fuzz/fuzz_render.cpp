@@ -1,5 +1,5 @@
-// libFuzzer target: any bytes are scanned as JSON text and decoded as base64, then
-// become a small scene, a primitive and a batch of colors. The core must answer each
+// libFuzzer target: any bytes are scanned as JSON text (rows and base64 strings) and
+// decoded as base64, then become a small scene, a primitive and a batch of colors. The core must answer each
 // with a status: never a crash, a hang or undefined behaviour (the fuzz build runs
 // under ASan and UBSan).
 #include "zraster.h"
@@ -64,6 +64,18 @@ void scan_json(const uint8_t *data, size_t size) {
         end = a.end, slots += 3 * a.rows;
     }
     if (slots > values.size()) __builtin_trap();
+    std::vector<zr_json_span> spans(size / 2 + 1);
+    uint64_t n_spans = 0, after = 0;
+    if (zr_json_find_base64(reinterpret_cast<const char *>(data), size, 1, spans.data(), spans.size(), &n_spans,
+                            nullptr) != ZR_OK || n_spans > spans.size())
+        __builtin_trap();
+    for (uint64_t i = 0; i < n_spans; ++i) {  // in order, apart, quoted, with no backslash inside
+        const zr_json_span &s = spans[i];
+        if (s.begin < after || s.end > size || s.end < s.begin + 3 || data[s.begin] != '"' || data[s.end - 1] != '"' ||
+            std::memchr(data + s.begin + 1, '\\', s.end - s.begin - 2))
+            __builtin_trap();
+        after = s.end;
+    }
     std::vector<uint8_t> bytes(size / 4 * 3 + 1);
     uint64_t written = 0;
     int32_t status = zr_base64_decode(reinterpret_cast<const char *>(data), size, bytes.data(), bytes.size(),

@@ -238,6 +238,18 @@ int32_t zr_json_find_rows(const char *text, uint64_t length, uint64_t min_rows,
                           zr_json_rows *arrays, uint64_t max_arrays, uint64_t *n_arrays,
                           void *values, uint64_t max_values, zr_error *err);
 
+/* The strings of the same text that are the value of a "base64" key (the scene format's
+ * binary arrays), at least min_length bytes long and with no backslash in them, so a
+ * binding can decode them with zr_base64_decode and parse only the rest. One pass: it
+ * jumps from quote to quote (memchr), knowing where each string opens and closes.
+ * Writes at most max_spans to spans, in text order; *n_spans: how many. */
+typedef struct zr_json_span {
+    uint64_t begin, end; /* the string is text[begin, end), quotes included */
+} zr_json_span;
+
+int32_t zr_json_find_base64(const char *text, uint64_t length, uint64_t min_length,
+                            zr_json_span *spans, uint64_t max_spans, uint64_t *n_spans, zr_error *err);
+
 /* Decodes base64 in its canonical form: the RFC 4648 alphabet, length a multiple of
  * 4, '=' only as the last one or two characters, no whitespace. Any other text is
  * ZR_INVALID (a binding may then try its own, laxer decoder). out must hold
@@ -282,7 +294,7 @@ int32_t zr_convert(int32_t src, int32_t dst, const double *in, uint64_t n,
 const char *zr_version(void);
 
 /* sizeof of the public structs, in this order: zr_error, zr_camera, zr_light,
- * zr_material, zr_object, zr_scene, zr_stats, zr_target, zr_json_rows; 0 past the end. Lets a binding
+ * zr_material, zr_object, zr_scene, zr_stats, zr_target, zr_json_rows, zr_json_span; 0 past the end. Lets a binding
  * that reads this header check that it agrees with the compiled library. */
 uint64_t zr_struct_size(int32_t index);
 

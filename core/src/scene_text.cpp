@@ -1,6 +1,7 @@
 // Reading scenes: the arrays of rows of three numbers in a scene's JSON text, parsed
 // in one pass, so that the binding's JSON parser sees only the rest (zr_json_find_rows);
-// and the base64 text of the scene format's binary arrays (zr_base64_decode).
+// and the base64 strings of the scene format's binary arrays, found (zr_json_find_base64)
+// and decoded (zr_base64_decode).
 #include "status.hpp"
 
 #include <array>
@@ -107,24 +108,62 @@ class RowsParser {
     bool integers_ = true;
 };
 
-// Past the string that starts at p (its opening quote); end when it is unterminated.
-// memchr finds each candidate quote (base64 strings run to megabytes); a quote after
-// an odd number of backslashes is escaped.
-const char *skip_string(const char *p, const char *end) {
-    for (++p; p < end;) {
+// The quote that closes the string opened at `open`, or nullptr when none does. memchr
+// finds each candidate quote (base64 strings run to megabytes); a quote after an odd
+// number of backslashes is escaped.
+const char *closing_quote(const char *open, const char *end) {
+    for (const char *p = open + 1; p < end;) {
         const char *quote = static_cast<const char *>(std::memchr(p, '"', size_t(end - p)));
-        if (!quote) return end;
+        if (!quote) return nullptr;
         const char *b = quote;
         while (b > p && b[-1] == '\\') --b;
-        if ((quote - b) % 2 == 0) return quote + 1;
+        if ((quote - b) % 2 == 0) return quote;
         p = quote + 1;
     }
-    return end;
+    return nullptr;
+}
+
+// Past the string that starts at p (its opening quote); end when it is unterminated.
+const char *skip_string(const char *p, const char *end) {
+    const char *quote = closing_quote(p, end);
+    return quote ? quote + 1 : end;
+}
+
+const char *skip_space(const char *p, const char *end) {
+    while (p < end && is_space(*p)) ++p;
+    return p;
 }
 
 }  // namespace
 
 }  // namespace zr
+
+extern "C" int32_t zr_json_find_base64(const char *text, uint64_t length, uint64_t min_length,
+                                       zr_json_span *spans, uint64_t max_spans, uint64_t *n_spans, zr_error *err) {
+    return zr::guarded(err, [&] {
+        if (!n_spans || (length && !text) || (max_spans && !spans)) throw zr::Invalid("text, spans, n_spans: NULL");
+        *n_spans = 0;
+        const char *p = text, *end = text + length;
+        while (*n_spans < max_spans) {
+            const char *open = static_cast<const char *>(std::memchr(p, '"', size_t(end - p)));
+            if (!open) return;
+            const char *close = zr::closing_quote(open, end);
+            if (!close) return;  // unterminated: json reports it
+            p = close + 1;
+            if (close - open != 7 || std::memcmp(open + 1, "base64", 6) != 0) continue;
+            const char *colon = zr::skip_space(close + 1, end);
+            if (colon == end || *colon != ':') continue;  // a string "base64", not a key
+            const char *value = zr::skip_space(colon + 1, end);
+            if (value == end || *value != '"') continue;  // its value is no string
+            const char *value_close = zr::closing_quote(value, end);
+            if (!value_close) return;
+            p = value_close + 1;
+            const uint64_t inside = uint64_t(value_close - value - 1);
+            if (inside >= min_length && !std::memchr(value + 1, '\\', inside))
+                spans[(*n_spans)++] = {uint64_t(value - text), uint64_t(p - text)};
+        }
+    });
+}
 
 extern "C" int32_t zr_json_find_rows(const char *text, uint64_t length, uint64_t min_rows,
                                      zr_json_rows *arrays, uint64_t max_arrays, uint64_t *n_arrays,

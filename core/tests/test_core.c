@@ -50,9 +50,9 @@ static zr_scene quad_scene(zr_object *object, int width, int height) {
 static void test_struct_sizes(void) {
     const size_t sizes[] = {sizeof(zr_error), sizeof(zr_camera), sizeof(zr_light), sizeof(zr_material),
                             sizeof(zr_object), sizeof(zr_scene), sizeof(zr_stats), sizeof(zr_target),
-                            sizeof(zr_json_rows)};
-    for (int i = 0; i < 9; ++i) CHECK(zr_struct_size(i) == sizes[i]);
-    CHECK(zr_struct_size(9) == 0);
+                            sizeof(zr_json_rows), sizeof(zr_json_span)};
+    for (int i = 0; i < 10; ++i) CHECK(zr_struct_size(i) == sizes[i]);
+    CHECK(zr_struct_size(10) == 0);
     CHECK(strlen(zr_version()) >= 5);
 }
 
@@ -210,6 +210,20 @@ static void test_convert_white_to_yiq(void) {
     CHECK(zr_convert(99, ZR_YIQ, white, 1, yiq, &err) == ZR_INVALID);
 }
 
+/* Only a "base64" key's long string value without escapes is found, quotes included. */
+static void test_base64_strings_are_found(void) {
+    const char *text = "{\"a\": \"\\\"base64\\\": \\\"QUJD\\\"\", \"base64\" : \"QUJDRA==\", "
+                       "\"base64\": \"QU\\/J\", [\"base64\", \"QUJD\"], \"base64\":\"QQ\"}";
+    zr_json_span spans[4];
+    uint64_t n = 0;
+    zr_error err;
+    CHECK(zr_json_find_base64(text, strlen(text), 3, spans, 4, &n, &err) == ZR_OK && n == 1);
+    CHECK(n == 1 && strncmp(text + spans[0].begin, "\"QUJDRA==\"", spans[0].end - spans[0].begin) == 0 &&
+          spans[0].end - spans[0].begin == 10);
+    CHECK(zr_json_find_base64(text, strlen(text), 3, NULL, 0, &n, &err) == ZR_OK && n == 0);
+    CHECK(zr_json_find_base64(text, strlen(text), 3, spans, 4, NULL, &err) == ZR_INVALID);
+}
+
 static void test_sphere_counts(void) {
     double p[3] = {1, 8, 4};
     uint64_t np = 0, nt = 0;
@@ -224,6 +238,7 @@ int main(void) {
     test_workspace_reuse_changes_nothing();
     test_simd_paths_agree();
     test_rows_are_given_in_order();
+    test_base64_strings_are_found();
     test_convert_white_to_yiq();
     test_sphere_counts();
     if (failures) fprintf(stderr, "%d check(s) failed\n", failures);

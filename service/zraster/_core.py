@@ -19,7 +19,7 @@ import os
 from ._ffi import ffi
 
 _STRUCTS = ("zr_error", "zr_camera", "zr_light", "zr_material", "zr_object", "zr_scene", "zr_stats",
-            "zr_target", "zr_json_rows")
+            "zr_target", "zr_json_rows", "zr_json_span")
 
 
 def _load():

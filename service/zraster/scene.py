@@ -229,46 +229,13 @@ def _base64_strings(text: bytes) -> list[tuple[int, int, Base64Text]]:
 
 
 def _base64_spans(text: bytes) -> list[tuple[int, int]]:
-    """Walks the text's strings from quote to quote (memchr: number arrays hold none), for
-    a "base64" key and its value. A text of many small strings has no big base64 worth
-    it: the walk gives up after one string per 256 bytes, leaving the rest to json."""
-    found, budget = [], len(text) // 256 + 64
-    at = text.find(b'"')
-    while at != -1 and budget:
-        budget -= 1
-        close = _string_end(text, at)
-        if close == -1:
-            break
-        if close - at == 7 and text[at + 1:close] == b"base64":
-            colon = _skip_space(text, close + 1)
-            start = _skip_space(text, colon + 1)
-            if text[colon:colon + 1] == b":" and text[start:start + 1] == b'"':
-                close = _string_end(text, start)
-                if close == -1:
-                    break
-                if close - start - 1 >= _MIN_BASE64 and text.find(b"\\", start, close) == -1:
-                    found.append((start, close + 1))
-        at = text.find(b'"', close + 1)
-    return found
-
-
-def _string_end(text: bytes, at: int) -> int:
-    """The closing quote of the string opened at text[at], or -1."""
-    quote = text.find(b'"', at + 1)
-    while quote != -1:
-        before = quote
-        while text[before - 1] == 0x5C:  # backslashes: an odd number escapes the quote
-            before -= 1
-        if (quote - before) % 2 == 0:
-            return quote
-        quote = text.find(b'"', quote + 1)
-    return -1
-
-
-def _skip_space(text: bytes, at: int) -> int:
-    while text[at:at + 1] in (b" ", b"\t", b"\n", b"\r"):
-        at += 1
-    return at
+    """(begin, end) of each long escape-free string that is a "base64" key's value."""
+    ffi, lib = _core.ffi, _core.lib
+    capacity = len(text) // _MIN_BASE64 + 1
+    found = ffi.new("zr_json_span[]", capacity)
+    count, err = ffi.new("uint64_t *"), ffi.new("zr_error *")
+    _core.check(lib.zr_json_find_base64(ffi.from_buffer(text), len(text), _MIN_BASE64, found, capacity, count, err), err)
+    return [(span.begin, span.end) for span in found[0:count[0]]]
 
 
 def parse_scene_json(text: str | bytes) -> Any:

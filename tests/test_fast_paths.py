@@ -357,19 +357,34 @@ def test_base64_is_decoded_exactly_as_python_does(text):
 
 
 def test_the_core_takes_canonical_base64_and_refuses_the_rest():
-    ffi, lib = _core.ffi, _core.lib
-
-    def core(text: bytes):
-        out, written = bytearray(len(text)), ffi.new("uint64_t *")
-        status = lib.zr_base64_decode(ffi.from_buffer(text), len(text), ffi.from_buffer(out), len(out), written, ffi.NULL)
-        return bytes(out[:written[0]]) if status == lib.ZR_OK else None
-
+    core = _core_decode
     data = np.random.default_rng(5).integers(0, 256, 3 * 100_000 + 2, dtype=np.uint8).tobytes()
     assert core(base64.b64encode(data)) == data
     assert core(b"AB==") == b"\x00" and core(b"AAA=") == b"\x00\x00" and core(b"") == b""
     for other in (b"AAAA=", b"A===", b"====", b"AA=A", b"AAA", b"AA AA", b"AA\nAA==",  # Python decides these
                   b"AA*A" + b"AAAA" * 50, b"AAAA" * 50 + b"=AAA" + b"AAAA", b"AAAA" * 50 + b"A\x80AA"):
         assert core(other) is None
+
+
+def test_the_core_agrees_with_python_on_every_byte_anywhere():
+    # 40 characters: two blocks of 16 for the SIMD loop, then groups one at a time
+    text = base64.b64encode(bytes(range(7, 37)))
+    for at in range(len(text)):
+        for byte in range(256):
+            spoiled = text[:at] + bytes([byte]) + text[at + 1:]
+            try:
+                expected = base64.b64decode(spoiled, validate=True)
+            except binascii.Error:
+                expected = None
+            assert _core_decode(spoiled) == expected, (at, byte)
+
+
+def _core_decode(text: bytes):
+    """What zr_base64_decode makes of text; None for text it refuses."""
+    ffi, lib = _core.ffi, _core.lib
+    out, written = bytearray(len(text)), ffi.new("uint64_t *")
+    status = lib.zr_base64_decode(ffi.from_buffer(text), len(text), ffi.from_buffer(out), len(out), written, ffi.NULL)
+    return bytes(out[:written[0]]) if status == lib.ZR_OK else None
 
 
 @pytest.mark.parametrize("scale", [(1, 1, 1), (2.5, 2.5, 2.5), (-3.0, 1e-300, 7), (0.1, 0.2, 0.3)])

@@ -76,6 +76,24 @@ void scan_json(const uint8_t *data, size_t size) {
             __builtin_trap();
         after = s.end;
     }
+    // Decoded at once, each string gives what decoding it alone gives.
+    std::vector<uint64_t> offsets(n_spans), decoded(n_spans);
+    uint64_t room = 0;
+    for (uint64_t i = 0; i < n_spans; ++i) offsets[i] = room, room += (spans[i].end - spans[i].begin - 2) / 4 * 3;
+    std::vector<uint8_t> out(room + 1);
+    if (zr_base64_decode_spans(reinterpret_cast<const char *>(data), size, spans.data(), n_spans, out.data(), room,
+                               offsets.data(), decoded.data(), 2, nullptr) != ZR_OK)
+        __builtin_trap();
+    for (uint64_t i = 0; i < n_spans; ++i) {
+        std::vector<uint8_t> alone(room + 1);
+        uint64_t n_alone = 0;
+        const bool ok = zr_base64_decode(reinterpret_cast<const char *>(data) + spans[i].begin + 1,
+                                         spans[i].end - spans[i].begin - 2, alone.data(), alone.size(), &n_alone,
+                                         nullptr) == ZR_OK;
+        if (ok != (decoded[i] != UINT64_MAX) || (ok && (decoded[i] != n_alone ||
+                                                        std::memcmp(alone.data(), out.data() + offsets[i], n_alone))))
+            __builtin_trap();
+    }
     std::vector<uint8_t> bytes(size / 4 * 3 + 1);
     uint64_t written = 0;
     int32_t status = zr_base64_decode(reinterpret_cast<const char *>(data), size, bytes.data(), bytes.size(),

@@ -240,7 +240,7 @@ int32_t zr_json_find_rows(const char *text, uint64_t length, uint64_t min_rows,
 
 /* The strings of the same text that are the value of a "base64" key (the scene format's
  * binary arrays), at least min_length bytes long and with no backslash in them, so a
- * binding can decode them with zr_base64_decode and parse only the rest. One pass: it
+ * binding can decode them with zr_base64_decode_spans and parse only the rest. One pass: it
  * jumps from quote to quote (memchr), knowing where each string opens and closes.
  * Writes at most max_spans to spans, in text order; *n_spans: how many. */
 typedef struct zr_json_span {
@@ -256,6 +256,16 @@ int32_t zr_json_find_base64(const char *text, uint64_t length, uint64_t min_leng
  * length / 4 * 3 bytes minus the padding; *written says how many were written. */
 int32_t zr_base64_decode(const char *text, uint64_t length, uint8_t *out, uint64_t capacity,
                          uint64_t *written, zr_error *err);
+
+/* Decodes the strings spans[0 .. n_spans) of text (as zr_json_find_base64 gives them,
+ * quotes included) as zr_base64_decode would, on up to `threads` workers (0 = one per
+ * core; a long string is shared among them). String i's bytes go to out + offsets[i],
+ * which must hold (its length - 2) / 4 * 3 bytes before offsets[i + 1]; written[i] is
+ * how many were written, or UINT64_MAX for a string that is not canonical base64 (the
+ * binding decides on it). */
+int32_t zr_base64_decode_spans(const char *text, uint64_t length, const zr_json_span *spans, uint64_t n_spans,
+                               uint8_t *out, uint64_t capacity, const uint64_t *offsets,
+                               uint64_t *written, int32_t threads, zr_error *err);
 
 /* The built-in primitives, in object space, counter-clockwise from outside. */
 typedef enum zr_primitive {

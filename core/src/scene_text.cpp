@@ -2,11 +2,18 @@
 // in one pass, so that the binding's JSON parser sees only the rest (zr_json_find_rows);
 // and the base64 strings of the scene format's binary arrays, found (zr_json_find_base64)
 // and decoded (zr_base64_decode).
+#include "parallel.hpp"
 #include "status.hpp"
 
 #include <array>
 #include <charconv>
 #include <cstring>
+#include <string>
+#include <thread>
+#include <vector>
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
 
 namespace zr {
 
@@ -218,6 +225,90 @@ constexpr std::array<uint8_t, 256> base64_values() {
 }
 constexpr std::array<uint8_t, 256> kBase64 = base64_values();
 
+// Groups of 4 characters to 3 bytes, with no padding among them; false if a character
+// is outside the alphabet. Every group has no branch of its own.
+bool decode_groups(const unsigned char *p, uint64_t groups, uint8_t *out) {
+    uint32_t outside = 0;
+    for (uint64_t g = 0; g < groups; ++g, p += 4, out += 3) {
+        const uint32_t a = kBase64[p[0]], b = kBase64[p[1]], c = kBase64[p[2]], d = kBase64[p[3]];
+        outside |= a | b | c | d;  // 64: a byte outside the alphabet
+        const uint32_t group = a << 18 | b << 12 | c << 6 | d;
+        out[0] = uint8_t(group >> 16), out[1] = uint8_t(group >> 8), out[2] = uint8_t(group);
+    }
+    return !(outside & 64);
+}
+
+#if defined(__x86_64__)
+// The same, 16 characters to 12 bytes at a time (about 4x the table's speed): each
+// character's value is its byte plus the offset of the one range (A-Z, a-z, 0-9, '+',
+// '/') it falls in; pshufb then packs the 6-bit values. Bytes >= 0x80 are negative as
+// signed and fall in no range.
+__attribute__((target("ssse3"))) bool decode_groups_ssse3(const unsigned char *p, uint64_t groups, uint8_t *out) {
+    auto in = [](__m128i c, char lo, char hi) {
+        return _mm_and_si128(_mm_cmpgt_epi8(c, _mm_set1_epi8(char(lo - 1))), _mm_cmplt_epi8(c, _mm_set1_epi8(char(hi + 1))));
+    };
+    const __m128i pack = _mm_setr_epi8(2, 1, 0, 6, 5, 4, 10, 9, 8, 14, 13, 12, -1, -1, -1, -1);
+    __m128i valid = _mm_set1_epi8(-1);
+    uint64_t g = 0;
+    for (; g + 4 <= groups; g += 4, p += 16, out += 12) {
+        const __m128i c = _mm_loadu_si128(reinterpret_cast<const __m128i *>(p));
+        const __m128i upper = in(c, 'A', 'Z'), lower = in(c, 'a', 'z'), digit = in(c, '0', '9');
+        const __m128i plus = _mm_cmpeq_epi8(c, _mm_set1_epi8('+')), slash = _mm_cmpeq_epi8(c, _mm_set1_epi8('/'));
+        __m128i offset = _mm_and_si128(upper, _mm_set1_epi8(-'A'));
+        offset = _mm_or_si128(offset, _mm_and_si128(lower, _mm_set1_epi8(26 - 'a')));
+        offset = _mm_or_si128(offset, _mm_and_si128(digit, _mm_set1_epi8(52 - '0')));
+        offset = _mm_or_si128(offset, _mm_and_si128(plus, _mm_set1_epi8(62 - '+')));
+        offset = _mm_or_si128(offset, _mm_and_si128(slash, _mm_set1_epi8(63 - '/')));
+        const __m128i any = _mm_or_si128(_mm_or_si128(upper, lower), _mm_or_si128(digit, _mm_or_si128(plus, slash)));
+        valid = _mm_and_si128(valid, any);
+        const __m128i value = _mm_add_epi8(c, offset);
+        // a << 6 | b in each 16 bits, then (a b) << 12 | (c d) in each 32: a 24-bit group
+        const __m128i pairs = _mm_maddubs_epi16(value, _mm_set1_epi32(0x01400140));
+        const __m128i group = _mm_madd_epi16(pairs, _mm_set1_epi32(0x00011000));
+        const __m128i bytes = _mm_shuffle_epi8(group, pack);  // each group's 3 bytes, high first
+        _mm_storel_epi64(reinterpret_cast<__m128i *>(out), bytes);
+        const int32_t last = _mm_cvtsi128_si32(_mm_srli_si128(bytes, 8));
+        std::memcpy(out + 8, &last, 4);
+    }
+    return _mm_movemask_epi8(valid) == 0xFFFF && decode_groups(p, groups - g, out);
+}
+#endif
+
+bool decode_body(const unsigned char *p, uint64_t groups, uint8_t *out) {
+#if defined(__x86_64__)
+    if (__builtin_cpu_supports("ssse3")) return decode_groups_ssse3(p, groups, out);
+#endif
+    return decode_groups(p, groups, out);
+}
+
+// The '=' that pad the end of base64 text of this length: 0, 1 or 2.
+uint64_t padding(const unsigned char *p, uint64_t length) {
+    return length == 0 ? 0 : (p[length - 1] == '=') + (length > 1 && p[length - 1] == '=' && p[length - 2] == '=');
+}
+
+// The bytes of the last group (p: its 4 characters), where '=' may pad; false if a
+// character is outside the alphabet or is a '=' before the padding.
+bool decode_last_group(const unsigned char *p, uint64_t pad, uint8_t *out) {
+    uint32_t v[4];
+    for (int k = 0; k < 4; ++k) {
+        v[k] = kBase64[p[k]];
+        if (v[k] == 64 && !(p[k] == '=' && k >= 4 - int(pad))) return false;
+        if (v[k] == 64) v[k] = 0;
+    }
+    const uint32_t group = v[0] << 18 | v[1] << 12 | v[2] << 6 | v[3];
+    const uint8_t bytes[3] = {uint8_t(group >> 16), uint8_t(group >> 8), uint8_t(group)};
+    std::memcpy(out, bytes, size_t(3 - pad));
+    return true;
+}
+
+// A run of whole groups of one string's text, decoded by one worker: a string is cut
+// into such runs so that two workers share even a single long string.
+struct Run {
+    uint64_t span, first_group, end_group;  // groups [first_group, end_group) of the string
+    bool last;                              // the string's last group (and padding) too
+};
+constexpr uint64_t kRunGroups = 1 << 14;  // 64 KiB of text
+
 }  // namespace
 
 }  // namespace zr
@@ -229,34 +320,61 @@ extern "C" int32_t zr_base64_decode(const char *text, uint64_t length, uint8_t *
         *written = 0;
         if (length % 4) throw zr::Invalid("base64: length not a multiple of 4");
         const unsigned char *p = reinterpret_cast<const unsigned char *>(text);
-        uint64_t padding = length == 0 ? 0 : (p[length - 1] == '=') + (length > 1 && p[length - 1] == '=' && p[length - 2] == '=');
-        uint64_t bytes = length / 4 * 3 - padding;
+        const uint64_t pad = zr::padding(p, length), bytes = length / 4 * 3 - pad;
         if (bytes > capacity) throw zr::Invalid("base64: out too small");
-        // Every group before the last has no padding: no branch per byte there.
-        const uint64_t body = length == 0 ? 0 : length - 4;
-        uint32_t outside = 0;
-        uint64_t o = 0;
-        for (uint64_t i = 0; i < body; i += 4, o += 3) {
-            const uint32_t a = zr::kBase64[p[i]], b = zr::kBase64[p[i + 1]], c = zr::kBase64[p[i + 2]],
-                           d = zr::kBase64[p[i + 3]];
-            outside |= a | b | c | d;  // 64: a byte outside the alphabet
-            const uint32_t group = a << 18 | b << 12 | c << 6 | d;
-            out[o] = uint8_t(group >> 16), out[o + 1] = uint8_t(group >> 8), out[o + 2] = uint8_t(group);
+        if (length == 0) return;
+        const uint64_t body = length / 4 - 1;  // every group before the last has no padding
+        if (!zr::decode_body(p, body, out) || !zr::decode_last_group(p + 4 * body, pad, out + 3 * body))
+            throw zr::Invalid("base64: not base64");
+        *written = bytes;
+    });
+}
+
+extern "C" int32_t zr_base64_decode_spans(const char *text, uint64_t length, const zr_json_span *spans, uint64_t n_spans,
+                                          uint8_t *out, uint64_t capacity, const uint64_t *offsets,
+                                          uint64_t *written, int32_t threads, zr_error *err) {
+    return zr::guarded(err, [&] {
+        if ((length && !text) || (n_spans && (!spans || !offsets || !written)) || (capacity && !out))
+            throw zr::Invalid("text, spans, out, offsets, written: NULL");
+        const unsigned char *p = reinterpret_cast<const unsigned char *>(text);
+        std::vector<zr::Run> runs;
+        uint64_t free_from = 0;
+        for (uint64_t i = 0; i < n_spans; ++i) {
+            const zr_json_span &s = spans[i];
+            if (s.begin > s.end || s.end > length || s.end - s.begin < 2)
+                throw zr::Invalid("spans[" + std::to_string(i) + "]: not a string of the text");
+            const uint64_t inside = s.end - s.begin - 2;
+            if (offsets[i] < free_from || offsets[i] > capacity || inside / 4 * 3 > capacity - offsets[i])
+                throw zr::Invalid("offsets[" + std::to_string(i) + "]: overlaps the string before or runs past out");
+            free_from = offsets[i] + inside / 4 * 3;
+            written[i] = inside % 4 ? UINT64_MAX : inside / 4 * 3 - zr::padding(p + s.begin + 1, inside);
+            if (inside == 0 || inside % 4) continue;
+            const uint64_t body = inside / 4 - 1;
+            uint64_t g = 0;
+            do {
+                const uint64_t end_group = std::min(g + zr::kRunGroups, body);
+                runs.push_back({i, g, end_group, end_group == body});
+                g = end_group;
+            } while (g < body);
         }
-        if (outside & 64) throw zr::Invalid("base64: not base64");
-        if (length) {  // the last group, where '=' may pad
-            const uint64_t i = body;
-            uint32_t v[4];
-            for (int k = 0; k < 4; ++k) {
-                v[k] = zr::kBase64[p[i + k]];
-                if (v[k] == 64 && !(p[i + k] == '=' && k >= 4 - int(padding))) throw zr::Invalid("base64: not base64");
-                if (v[k] == 64) v[k] = 0;
+        std::vector<uint8_t> refused(runs.size(), 0);  // one flag per run: no two workers write one
+        const int workers = threads > 0 ? threads : int(std::max(1u, std::min(64u, std::thread::hardware_concurrency())));
+        zr::parallel_for(workers, runs.size(), 1, [&](size_t begin, size_t end) {
+            for (size_t r = begin; r < end; ++r) {
+                const zr::Run &run = runs[r];
+                const unsigned char *chars = p + spans[run.span].begin + 1;
+                uint8_t *bytes = out + offsets[run.span];
+                bool ok = zr::decode_body(chars + 4 * run.first_group, run.end_group - run.first_group,
+                                          bytes + 3 * run.first_group);
+                if (run.last) {
+                    const uint64_t inside = spans[run.span].end - spans[run.span].begin - 2;
+                    ok = ok && zr::decode_last_group(chars + 4 * run.end_group, zr::padding(chars, inside),
+                                                     bytes + 3 * run.end_group);
+                }
+                refused[r] = !ok;
             }
-            uint32_t group = v[0] << 18 | v[1] << 12 | v[2] << 6 | v[3];
-            out[o++] = uint8_t(group >> 16);
-            if (o < bytes) out[o++] = uint8_t(group >> 8);
-            if (o < bytes) out[o++] = uint8_t(group);
-        }
-        *written = o;
+        });
+        for (size_t r = 0; r < runs.size(); ++r)
+            if (refused[r]) written[runs[r].span] = UINT64_MAX;
     });
 }

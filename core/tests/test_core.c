@@ -224,6 +224,62 @@ static void test_base64_strings_are_found(void) {
     CHECK(zr_json_find_base64(text, strlen(text), 3, spans, 4, NULL, &err) == ZR_INVALID);
 }
 
+/* Standard base64 of n bytes, for the decoder's round trips. */
+static size_t encode_base64(const uint8_t *in, size_t n, char *out) {
+    static const char *alphabet = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    size_t o = 0;
+    for (size_t i = 0; i < n; i += 3) {
+        uint32_t g = (uint32_t)in[i] << 16 | (i + 1 < n ? (uint32_t)in[i + 1] << 8 : 0) | (i + 2 < n ? in[i + 2] : 0);
+        out[o++] = alphabet[g >> 18], out[o++] = alphabet[g >> 12 & 63];
+        out[o++] = i + 1 < n ? alphabet[g >> 6 & 63] : '=';
+        out[o++] = i + 2 < n ? alphabet[g & 63] : '=';
+    }
+    return o;
+}
+
+/* Strings decoded at once give each its bytes, whatever the workers, a long string
+ * shared among them included; one that is not canonical is left to the binding. */
+static void test_base64_spans_are_decoded(void) {
+    enum { LONG = 300001 }; /* > 64 KiB of text: cut into runs */
+    const size_t sizes[4] = {LONG, 2, 0, 7};
+    uint8_t *bytes = malloc(LONG);
+    char *text = malloc(4 * LONG + 64);
+    zr_json_span spans[5];
+    uint64_t offsets[5], written[5];
+    size_t at = 0, capacity = 0;
+    for (size_t i = 0; i < LONG; ++i) bytes[i] = (uint8_t)(i * 2654435761u >> 13);
+    for (int k = 0; k < 4; ++k) {
+        spans[k].begin = at;
+        text[at++] = '"';
+        at += encode_base64(bytes + k, sizes[k], text + at);
+        text[at++] = '"';
+        spans[k].end = at;
+        text[at++] = ',';
+        offsets[k] = capacity;
+        capacity += (spans[k].end - spans[k].begin - 2) / 4 * 3 + 5; /* room between them */
+    }
+    memcpy(text + at, "\"QUJ*\"", 6); /* not base64 */
+    spans[4].begin = at, spans[4].end = at + 6, offsets[4] = capacity;
+    at += 6, capacity += 3;
+    uint8_t *out = malloc(capacity);
+    for (int threads = 0; threads <= 3; ++threads) {
+        memset(out, 0xAB, capacity);
+        zr_error err;
+        CHECK(zr_base64_decode_spans(text, at, spans, 5, out, capacity, offsets, written, threads, &err) == ZR_OK);
+        for (int k = 0; k < 4; ++k)
+            CHECK(written[k] == sizes[k] && memcmp(out + offsets[k], bytes + k, sizes[k]) == 0 &&
+                  out[offsets[k] + sizes[k]] == 0xAB);
+        CHECK(written[4] == UINT64_MAX);
+    }
+    zr_error err;
+    uint64_t late[2] = {offsets[1], offsets[0]}; /* the second overlaps the first */
+    CHECK(zr_base64_decode_spans(text, at, spans, 2, out, capacity, late, written, 1, &err) == ZR_INVALID);
+    CHECK(zr_base64_decode_spans(text, at, spans, 1, out, offsets[1] - 6, offsets, written, 1, &err) == ZR_INVALID);
+    CHECK(zr_base64_decode_spans(text, spans[0].end - 1, spans, 1, out, capacity, offsets, written, 1, &err) ==
+          ZR_INVALID);
+    free(bytes), free(text), free(out);
+}
+
 static void test_sphere_counts(void) {
     double p[3] = {1, 8, 4};
     uint64_t np = 0, nt = 0;
@@ -239,6 +295,7 @@ int main(void) {
     test_simd_paths_agree();
     test_rows_are_given_in_order();
     test_base64_strings_are_found();
+    test_base64_spans_are_decoded();
     test_convert_white_to_yiq();
     test_sphere_counts();
     if (failures) fprintf(stderr, "%d check(s) failed\n", failures);

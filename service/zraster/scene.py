@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import os
-import threading
 from collections.abc import Mapping  # not typing's: its isinstance costs a detour
 from dataclasses import dataclass, field
 from typing import Any
@@ -124,7 +123,7 @@ def _core_b64decode(data) -> bytearray | None:
     return out
 
 
-def _strict_b64decode(text: str | Base64Text) -> bytes | bytearray:
+def _strict_b64decode(text: str | Base64Text) -> bytes | bytearray | np.ndarray:
     """base64.b64decode(validate=True): canonical base64 is decoded by the core at memory
     speed; any other text by Python itself, whose verdict it is."""
     if isinstance(text, Base64Text):
@@ -195,7 +194,7 @@ class Base64Text:
 
     __slots__ = ("text", "decoded")
 
-    def __init__(self, text: memoryview, decoded: bytearray):
+    def __init__(self, text: memoryview, decoded: np.ndarray):
         self.text, self.decoded = text, decoded
 
     def __str__(self) -> str:
@@ -207,35 +206,40 @@ _MIN_BASE64 = 256
 
 def _base64_strings(text: bytes) -> list[tuple[int, int, Base64Text]]:
     """(begin, end, string) of the value of every "base64" key that is canonical base64
-    of at least _MIN_BASE64 characters with no escape in it."""
-    spans = _base64_spans(text)
+    of at least _MIN_BASE64 characters with no escape in it, decoded by the core at once."""
+    ffi, lib = _core.ffi, _core.lib
+    found, count = _base64_spans(text)
+    if not count:
+        return []
+    spans = np.frombuffer(ffi.buffer(found, count * ffi.sizeof("zr_json_span")), dtype=np.uint64).reshape(count, 2)
+    sizes = (spans[:, 1] - spans[:, 0] - 2) // 4 * 3
+    slots = (sizes + 63) // 64 * 64  # each array 64-byte aligned, as numpy's own are
+    offsets = np.zeros(count, dtype=np.uint64)
+    np.cumsum(slots[:-1], out=offsets[1:])
+    out = np.empty(int(slots.sum()), dtype=np.uint8)
+    written = np.empty(count, dtype=np.uint64)
+    err = ffi.new("zr_error *")
+    _core.check(lib.zr_base64_decode_spans(ffi.from_buffer(text), len(text), found, count,
+                                           ffi.from_buffer(out, require_writable=True), len(out),
+                                           ffi.from_buffer("uint64_t[]", offsets),
+                                           ffi.from_buffer("uint64_t[]", written, require_writable=True),
+                                           0, err), err)
     view = memoryview(text)
-    contents = [view[begin + 1:end - 1] for begin, end in spans]  # inside the quotes
-    decoded: list = [None] * len(spans)
-
-    def decode(indices):
-        for i in indices:
-            decoded[i] = _core_b64decode(contents[i])
-
-    # The core releases the GIL: a second thread decodes every other string.
-    helper = threading.Thread(target=decode, args=(range(1, len(spans), 2),)) if len(spans) > 1 else None
-    if helper:
-        helper.start()
-    decode(range(0, len(spans), 2 if helper else 1))
-    if helper:
-        helper.join()
-    return [(begin, end, Base64Text(content, raw))
-            for (begin, end), content, raw in zip(spans, contents, decoded) if raw is not None]
+    refused = np.iinfo(np.uint64).max
+    return [(begin, end, Base64Text(view[begin + 1:end - 1], out[at:at + size]))
+            for begin, end, at, size in zip(spans[:, 0].tolist(), spans[:, 1].tolist(), offsets.tolist(),
+                                            written.tolist()) if size != refused]
 
 
-def _base64_spans(text: bytes) -> list[tuple[int, int]]:
-    """(begin, end) of each long escape-free string that is a "base64" key's value."""
+def _base64_spans(text: bytes):
+    """The spans (zr_json_span[]) of each long escape-free string that is a "base64" key's
+    value, and their count."""
     ffi, lib = _core.ffi, _core.lib
     capacity = len(text) // _MIN_BASE64 + 1
     found = ffi.new("zr_json_span[]", capacity)
     count, err = ffi.new("uint64_t *"), ffi.new("zr_error *")
     _core.check(lib.zr_json_find_base64(ffi.from_buffer(text), len(text), _MIN_BASE64, found, capacity, count, err), err)
-    return [(span.begin, span.end) for span in found[0:count[0]]]
+    return found, count[0]
 
 
 def parse_scene_json(text: str | bytes) -> Any:

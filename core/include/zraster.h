@@ -253,7 +253,8 @@ int32_t zr_json_find_base64(const char *text, uint64_t length, uint64_t min_leng
 /* Decodes base64 in its canonical form: the RFC 4648 alphabet, length a multiple of
  * 4, '=' only as the last one or two characters, no whitespace. Any other text is
  * ZR_INVALID (a binding may then try its own, laxer decoder). out must hold
- * length / 4 * 3 bytes minus the padding; *written says how many were written. */
+ * length / 4 * 3 bytes minus the padding; *written says how many were written. A long
+ * text (over 64 KiB) is shared among one worker per core. */
 int32_t zr_base64_decode(const char *text, uint64_t length, uint8_t *out, uint64_t capacity,
                          uint64_t *written, zr_error *err);
 

@@ -7,7 +7,6 @@
 #include <algorithm>
 #include <cmath>
 #include <string>
-#include <thread>
 
 namespace zr {
 
@@ -308,8 +307,7 @@ extern "C" int32_t zr_convert(int32_t src, int32_t dst, const double *in, uint64
         const bool from_xyz = in_xyz_family(src), to_xyz = in_xyz_family(dst);
         // Rows are independent: large batches are shared out among the cores, and the
         // first failing chunk's first bad row is the one reported.
-        const int threads = int(std::max(1u, std::min(64u, std::thread::hardware_concurrency())));
-        parallel_for(threads, size_t(n), 65536, [&](size_t begin, size_t end) {
+        parallel_for(worker_count(0), size_t(n), 65536, [&](size_t begin, size_t end) {
             double row_out[4];
             for (size_t i = begin; i < end; ++i) {
                 const double *v = in + i * ns;

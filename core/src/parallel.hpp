@@ -4,11 +4,17 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <cstdint>
 #include <exception>
 #include <thread>
 #include <vector>
 
 namespace zr {
+
+// Workers for a call asked for `wanted`: 0 means one per core.
+inline int worker_count(int32_t wanted) {
+    return wanted > 0 ? wanted : int(std::max(1u, std::min(64u, std::thread::hardware_concurrency())));
+}
 
 template <class Body>
 void parallel_for(int threads, size_t n, size_t grain, Body body) {

@@ -11,7 +11,6 @@
 #include <cstring>
 #include <mutex>
 #include <string>
-#include <thread>
 #include <utility>
 
 struct zr_workspace {
@@ -318,8 +317,7 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.bin_start.assign(size_t((f.height + f.band_rows - 1) / f.band_rows) + 1, 0);
         f.depth_test = !(scene->n_objects == 1 && scene->objects[0].convex && scene->cull != ZR_CULL_NONE &&
                          !scene->debug_faces);
-        f.threads = scene->threads > 0 ? scene->threads
-                                       : int(std::max(1u, std::min(64u, std::thread::hardware_concurrency())));
+        f.threads = zr::worker_count(scene->threads);
         f.simd = zr::simd_path(scene->simd);
         f.stats.simd = uint64_t(f.simd);
         f.camera = zr::make_camera(scene->camera, f.width, f.height);

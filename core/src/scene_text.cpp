@@ -9,7 +9,6 @@
 #include <charconv>
 #include <cstring>
 #include <string>
-#include <thread>
 #include <vector>
 #if defined(__x86_64__)
 #include <immintrin.h>
@@ -301,13 +300,53 @@ bool decode_last_group(const unsigned char *p, uint64_t pad, uint8_t *out) {
     return true;
 }
 
-// A run of whole groups of one string's text, decoded by one worker: a string is cut
-// into such runs so that two workers share even a single long string.
+// One string's characters to decode (a multiple of 4) and where its bytes go.
+struct Piece {
+    const unsigned char *chars;
+    uint64_t length;
+    uint8_t *out;
+};
+
+// A run of whole groups of one piece, decoded by one worker: a piece is cut into such
+// runs so that the workers share even a single long string.
 struct Run {
-    uint64_t span, first_group, end_group;  // groups [first_group, end_group) of the string
-    bool last;                              // the string's last group (and padding) too
+    size_t piece;
+    uint64_t first_group, end_group;  // groups [first_group, end_group) of the piece
+    bool last;                        // the piece's last group (and padding) too
 };
 constexpr uint64_t kRunGroups = 1 << 14;  // 64 KiB of text
+
+// Decodes the pieces on up to `workers` threads; false for each one that is not canonical.
+std::vector<uint8_t> decode_pieces(const std::vector<Piece> &pieces, int workers) {
+    std::vector<Run> runs;
+    for (size_t i = 0; i < pieces.size(); ++i) {
+        if (pieces[i].length == 0) continue;
+        const uint64_t body = pieces[i].length / 4 - 1;
+        uint64_t g = 0;
+        do {
+            const uint64_t end_group = std::min(g + kRunGroups, body);
+            runs.push_back({i, g, end_group, end_group == body});
+            g = end_group;
+        } while (g < body);
+    }
+    std::vector<uint8_t> refused(runs.size(), 0);  // one flag per run: no two workers write one
+    parallel_for(workers, runs.size(), 1, [&](size_t begin, size_t end) {
+        for (size_t r = begin; r < end; ++r) {
+            const Run &run = runs[r];
+            const Piece &piece = pieces[run.piece];
+            bool ok = decode_body(piece.chars + 4 * run.first_group, run.end_group - run.first_group,
+                                  piece.out + 3 * run.first_group);
+            if (run.last)
+                ok = ok && decode_last_group(piece.chars + 4 * run.end_group, padding(piece.chars, piece.length),
+                                             piece.out + 3 * run.end_group);
+            refused[r] = !ok;
+        }
+    });
+    std::vector<uint8_t> ok(pieces.size(), 1);
+    for (size_t r = 0; r < runs.size(); ++r)
+        if (refused[r]) ok[runs[r].piece] = 0;
+    return ok;
+}
 
 }  // namespace
 
@@ -320,12 +359,9 @@ extern "C" int32_t zr_base64_decode(const char *text, uint64_t length, uint8_t *
         *written = 0;
         if (length % 4) throw zr::Invalid("base64: length not a multiple of 4");
         const unsigned char *p = reinterpret_cast<const unsigned char *>(text);
-        const uint64_t pad = zr::padding(p, length), bytes = length / 4 * 3 - pad;
+        const uint64_t bytes = length / 4 * 3 - zr::padding(p, length);
         if (bytes > capacity) throw zr::Invalid("base64: out too small");
-        if (length == 0) return;
-        const uint64_t body = length / 4 - 1;  // every group before the last has no padding
-        if (!zr::decode_body(p, body, out) || !zr::decode_last_group(p + 4 * body, pad, out + 3 * body))
-            throw zr::Invalid("base64: not base64");
+        if (!zr::decode_pieces({{p, length, out}}, zr::worker_count(0))[0]) throw zr::Invalid("base64: not base64");
         *written = bytes;
     });
 }
@@ -337,7 +373,8 @@ extern "C" int32_t zr_base64_decode_spans(const char *text, uint64_t length, con
         if ((length && !text) || (n_spans && (!spans || !offsets || !written)) || (capacity && !out))
             throw zr::Invalid("text, spans, out, offsets, written: NULL");
         const unsigned char *p = reinterpret_cast<const unsigned char *>(text);
-        std::vector<zr::Run> runs;
+        std::vector<zr::Piece> pieces;
+        std::vector<uint64_t> piece_span;
         uint64_t free_from = 0;
         for (uint64_t i = 0; i < n_spans; ++i) {
             const zr_json_span &s = spans[i];
@@ -348,33 +385,10 @@ extern "C" int32_t zr_base64_decode_spans(const char *text, uint64_t length, con
                 throw zr::Invalid("offsets[" + std::to_string(i) + "]: overlaps the string before or runs past out");
             free_from = offsets[i] + inside / 4 * 3;
             written[i] = inside % 4 ? UINT64_MAX : inside / 4 * 3 - zr::padding(p + s.begin + 1, inside);
-            if (inside == 0 || inside % 4) continue;
-            const uint64_t body = inside / 4 - 1;
-            uint64_t g = 0;
-            do {
-                const uint64_t end_group = std::min(g + zr::kRunGroups, body);
-                runs.push_back({i, g, end_group, end_group == body});
-                g = end_group;
-            } while (g < body);
+            if (inside % 4 == 0) pieces.push_back({p + s.begin + 1, inside, out + offsets[i]}), piece_span.push_back(i);
         }
-        std::vector<uint8_t> refused(runs.size(), 0);  // one flag per run: no two workers write one
-        const int workers = threads > 0 ? threads : int(std::max(1u, std::min(64u, std::thread::hardware_concurrency())));
-        zr::parallel_for(workers, runs.size(), 1, [&](size_t begin, size_t end) {
-            for (size_t r = begin; r < end; ++r) {
-                const zr::Run &run = runs[r];
-                const unsigned char *chars = p + spans[run.span].begin + 1;
-                uint8_t *bytes = out + offsets[run.span];
-                bool ok = zr::decode_body(chars + 4 * run.first_group, run.end_group - run.first_group,
-                                          bytes + 3 * run.first_group);
-                if (run.last) {
-                    const uint64_t inside = spans[run.span].end - spans[run.span].begin - 2;
-                    ok = ok && zr::decode_last_group(chars + 4 * run.end_group, zr::padding(chars, inside),
-                                                     bytes + 3 * run.end_group);
-                }
-                refused[r] = !ok;
-            }
-        });
-        for (size_t r = 0; r < runs.size(); ++r)
-            if (refused[r]) written[runs[r].span] = UINT64_MAX;
+        const std::vector<uint8_t> ok = zr::decode_pieces(pieces, zr::worker_count(threads));
+        for (size_t k = 0; k < pieces.size(); ++k)
+            if (!ok[k]) written[piece_span[k]] = UINT64_MAX;
     });
 }

@@ -112,18 +112,18 @@ class Scene:
 
 # ---- reading the document ------------------------------------------------------
 
-def _core_b64decode(data) -> bytearray | None:
+def _core_b64decode(data) -> np.ndarray | None:
     """Canonical base64 decoded by the core at memory speed; None for any other text."""
     ffi, lib = _core.ffi, _core.lib
-    out = bytearray(len(data) // 4 * 3)
+    out = np.empty(len(data) // 4 * 3, dtype=np.uint8)  # not zeroed: every byte kept is written
     written, err = ffi.new("uint64_t *"), ffi.new("zr_error *")
-    if lib.zr_base64_decode(ffi.from_buffer(data), len(data), ffi.from_buffer(out), len(out), written, err) != lib.ZR_OK:
+    if lib.zr_base64_decode(ffi.from_buffer(data), len(data), ffi.from_buffer(out, require_writable=True), len(out),
+                            written, err) != lib.ZR_OK:
         return None
-    del out[written[0]:]
-    return out
+    return out[:written[0]]
 
 
-def _strict_b64decode(text: str | Base64Text) -> bytes | bytearray | np.ndarray:
+def _strict_b64decode(text: str | Base64Text) -> bytes | np.ndarray:
     """base64.b64decode(validate=True): canonical base64 is decoded by the core at memory
     speed; any other text by Python itself, whose verdict it is."""
     if isinstance(text, Base64Text):

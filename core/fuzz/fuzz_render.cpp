@@ -47,23 +47,28 @@ struct Mesh {
     std::vector<uint32_t> triangles;
 };
 
-// The arrays found lie in the text, in order, apart, and their values in the buffer.
+// The arrays found lie in the text, in order, apart, and their values in the buffer,
+// apart too; one worker finds what three find.
 void scan_json(const uint8_t *data, size_t size) {
-    std::vector<zr_json_rows> arrays(8);
-    std::vector<uint64_t> values(size / 2 + 1);
-    uint64_t n = 0;
+    std::vector<zr_json_rows> arrays(8), alone(8);
+    std::vector<uint64_t> values(size / 2 + 1), values_alone(size / 2 + 1);
+    uint64_t n = 0, n_alone = 0;
     if (zr_json_find_rows(reinterpret_cast<const char *>(data), size, 1, arrays.data(), arrays.size(), &n,
-                          values.data(), values.size(), nullptr) != ZR_OK || n > arrays.size())
+                          values.data(), values.size(), 3, nullptr) != ZR_OK || n > arrays.size() ||
+        zr_json_find_rows(reinterpret_cast<const char *>(data), size, 1, alone.data(), alone.size(), &n_alone,
+                          values_alone.data(), values_alone.size(), 1, nullptr) != ZR_OK || n_alone != n)
         __builtin_trap();
     uint64_t end = 0, slots = 0;
     for (uint64_t i = 0; i < n; ++i) {
-        const zr_json_rows &a = arrays[i];
+        const zr_json_rows &a = arrays[i], &b = alone[i];
         if (a.begin < end || a.end > size || a.end < a.begin + 7 || data[a.begin] != '[' || data[a.end - 1] != ']' ||
-            a.first != slots || a.rows == 0)
+            a.first < slots || a.rows == 0 || a.first + 3 * a.rows > values.size())
             __builtin_trap();
-        end = a.end, slots += 3 * a.rows;
+        if (a.begin != b.begin || a.end != b.end || a.rows != b.rows || a.first != b.first ||
+            a.integers != b.integers || std::memcmp(&values[a.first], &values_alone[a.first], 24 * a.rows))
+            __builtin_trap();
+        end = a.end, slots = a.first + 3 * a.rows;
     }
-    if (slots > values.size()) __builtin_trap();
     std::vector<zr_json_span> spans(size / 2 + 1);
     uint64_t n_spans = 0, after = 0;
     if (zr_json_find_base64(reinterpret_cast<const char *>(data), size, 1, spans.data(), spans.size(), &n_spans,

@@ -231,12 +231,14 @@ typedef struct zr_json_rows {
     int32_t integers;    /* 1: the slots hold int64; 0: double */
 } zr_json_rows;
 
-/* Scans text; writes at most max_arrays zr_json_rows to arrays (in text order) and
- * their values into values, max_values 8-byte slots (length / 2 always suffice). An
- * array that does not fit is left out. *n_arrays: how many were written. */
+/* Scans text on up to `threads` workers (0 = one per core; the result is the same for
+ * any count); writes at most max_arrays zr_json_rows to arrays (in text order) and
+ * their values into values, max_values 8-byte slots: an array's values start at slot
+ * begin / 2, so length / 2 slots always suffice (slots between arrays are left as they
+ * were). An array that does not fit is left out. *n_arrays: how many were written. */
 int32_t zr_json_find_rows(const char *text, uint64_t length, uint64_t min_rows,
                           zr_json_rows *arrays, uint64_t max_arrays, uint64_t *n_arrays,
-                          void *values, uint64_t max_values, zr_error *err);
+                          void *values, uint64_t max_values, int32_t threads, zr_error *err);
 
 /* The strings of the same text that are the value of a "base64" key (the scene format's
  * binary arrays), at least min_length bytes long and with no backslash in them, so a

@@ -5,6 +5,7 @@
 #include "parallel.hpp"
 #include "status.hpp"
 
+#include <algorithm>
 #include <array>
 #include <charconv>
 #include <cstring>
@@ -140,6 +141,60 @@ const char *skip_space(const char *p, const char *end) {
     return p;
 }
 
+// Where each of `parts` near-equal parts of the text begins, moved past the string it
+// falls in, if any: a scan started there is in the state a scan from the start would
+// be in, but for the array it may be inside, which holds no "[[" for the scan to find.
+std::vector<const char *> part_starts(const char *text, const char *end, int parts) {
+    std::vector<const char *> starts{text};
+    const char *p = text;  // outside any string
+    for (int k = 1; k < parts; ++k) {
+        const char *cut = std::max(starts.back(), text + (end - text) * k / parts);
+        while (const char *open = static_cast<const char *>(std::memchr(p, '"', size_t(cut - p)))) {
+            const char *close = closing_quote(open, end);
+            p = close ? close + 1 : end;  // unterminated: nothing more is found
+            if (p > cut) cut = p;
+        }
+        starts.push_back(p = cut);
+    }
+    starts.push_back(end);
+    return starts;
+}
+
+// The arrays that begin in [from, until), scanning on past until to finish the last
+// one. An array's values go to slot begin / 2: an array of r rows takes at least
+// 8r + 1 characters for its 3r values, so no two arrays' slots overlap, whichever
+// worker found them, and length / 2 slots hold them all.
+void find_rows(const char *text, const char *from, const char *until, const char *end, uint64_t min_rows,
+               uint64_t *slots, uint64_t max_values, std::vector<zr_json_rows> &found) {
+    const char *p = from;
+    while (p < until) {
+        if (*p == '"') {
+            p = skip_string(p, end);
+            continue;
+        }
+        if (*p != '[') {
+            ++p;
+            continue;
+        }
+        const char *q = p + 1;  // only [[ opens a candidate: an array of arrays
+        while (q < end && is_space(*q)) ++q;
+        if (q == end || *q != '[') {
+            ++p;
+            continue;
+        }
+        const uint64_t first = uint64_t(p - text) / 2;
+        RowsParser rows(p, end, slots + std::min(first, max_values), max_values - std::min(first, max_values));
+        uint64_t n = 0;
+        bool integers = false;
+        if (rows.parse(n, integers) && n >= min_rows) {
+            found.push_back({uint64_t(p - text), uint64_t(rows.position() - text), n, first, integers ? 1 : 0});
+            p = rows.position();
+        } else {
+            p = q;  // not one: look inside it (a list of such arrays, say)
+        }
+    }
+}
+
 }  // namespace
 
 }  // namespace zr
@@ -173,40 +228,22 @@ extern "C" int32_t zr_json_find_base64(const char *text, uint64_t length, uint64
 
 extern "C" int32_t zr_json_find_rows(const char *text, uint64_t length, uint64_t min_rows,
                                      zr_json_rows *arrays, uint64_t max_arrays, uint64_t *n_arrays,
-                                     void *values, uint64_t max_values, zr_error *err) {
+                                     void *values, uint64_t max_values, int32_t threads, zr_error *err) {
     return zr::guarded(err, [&] {
         if (!n_arrays || (length && !text) || (max_arrays && !arrays) || (max_values && !values))
             throw zr::Invalid("text, arrays, n_arrays, values: NULL");
         *n_arrays = 0;
-        uint64_t *slots = static_cast<uint64_t *>(values), used = 0;
-        const char *p = text, *end = text + length;
-        while (p < end && *n_arrays < max_arrays) {
-            if (*p == '"') {
-                p = zr::skip_string(p, end);
-                continue;
-            }
-            if (*p != '[') {
-                ++p;
-                continue;
-            }
-            const char *q = p + 1;  // only [[ opens a candidate: an array of arrays
-            while (q < end && zr::is_space(*q)) ++q;
-            if (q == end || *q != '[') {
-                ++p;
-                continue;
-            }
-            zr::RowsParser rows(p, end, slots + used, max_values - used);
-            uint64_t n = 0;
-            bool integers = false;
-            if (rows.parse(n, integers) && n >= min_rows) {
-                arrays[*n_arrays] = {uint64_t(p - text), uint64_t(rows.position() - text), n, used, integers ? 1 : 0};
-                ++*n_arrays;
-                used += 3 * n;
-                p = rows.position();
-            } else {
-                p = q;  // not one: look inside it (a list of such arrays, say)
-            }
-        }
+        const char *end = text + length;
+        const std::vector<const char *> starts = zr::part_starts(text, end, zr::worker_count(threads));
+        std::vector<std::vector<zr_json_rows>> found(starts.size() - 1);
+        zr::parallel_for(int(found.size()), found.size(), 1, [&](size_t begin, size_t stop) {
+            for (size_t k = begin; k < stop; ++k)
+                zr::find_rows(text, starts[k], starts[k + 1], end, min_rows, static_cast<uint64_t *>(values),
+                              max_values, found[k]);
+        });
+        for (const std::vector<zr_json_rows> &part : found)
+            for (const zr_json_rows &a : part)
+                if (*n_arrays < max_arrays) arrays[(*n_arrays)++] = a;
     });
 }
 

@@ -280,6 +280,32 @@ static void test_base64_spans_are_decoded(void) {
     free(bytes), free(text), free(out);
 }
 
+/* Wherever the workers' parts begin (inside a string that looks like rows, inside an
+ * array, between them), they find what one worker finds, values at the same slots. */
+static void test_rows_are_found_alike_by_any_workers(void) {
+    char text[4096];
+    size_t at = 0;
+    at += (size_t)sprintf(text + at, "{\"s\": \"[[1, 2, 3], [4, 5, 6]] \\\" [[7, 8, 9]]\", \"a\": [");
+    for (int i = 0; i < 60; ++i) at += (size_t)sprintf(text + at, "%s[%d, %d.5, -%d]", i ? ", " : "", i, i, i);
+    at += (size_t)sprintf(text + at, "], \"t\": \"x\", \"b\": [[[1, 2, 3], [1, 2, 3]], [[4, 5, 6]]], \"c\": [[1, 2], [3, 4, 5]]}");
+    uint64_t one[8][5], values_one[2048], values[2048];
+    zr_json_rows arrays[8];
+    uint64_t n_one = 0, n = 0;
+    zr_error err;
+    CHECK(zr_json_find_rows(text, at, 1, arrays, 8, &n_one, values_one, 2048, 1, &err) == ZR_OK && n_one == 3);
+    for (uint64_t i = 0; i < n_one; ++i)
+        one[i][0] = arrays[i].begin, one[i][1] = arrays[i].end, one[i][2] = arrays[i].rows, one[i][3] = arrays[i].first,
+        one[i][4] = (uint64_t)arrays[i].integers;
+    CHECK(n_one == 3 && arrays[0].rows == 60 && !arrays[0].integers && arrays[1].rows == 2 && arrays[2].rows == 1);
+    for (int threads = 2; threads <= 64; ++threads) {
+        CHECK(zr_json_find_rows(text, at, 1, arrays, 8, &n, values, 2048, threads, &err) == ZR_OK && n == n_one);
+        for (uint64_t i = 0; i < n && i < n_one; ++i)
+            CHECK(arrays[i].begin == one[i][0] && arrays[i].end == one[i][1] && arrays[i].rows == one[i][2] &&
+                  arrays[i].first == one[i][3] && (uint64_t)arrays[i].integers == one[i][4] &&
+                  memcmp(values + one[i][3], values_one + one[i][3], 24 * one[i][2]) == 0);
+    }
+}
+
 static void test_sphere_counts(void) {
     double p[3] = {1, 8, 4};
     uint64_t np = 0, nt = 0;
@@ -296,6 +322,7 @@ int main(void) {
     test_rows_are_given_in_order();
     test_base64_strings_are_found();
     test_base64_spans_are_decoded();
+    test_rows_are_found_alike_by_any_workers();
     test_convert_white_to_yiq();
     test_sphere_counts();
     if (failures) fprintf(stderr, "%d check(s) failed\n", failures);

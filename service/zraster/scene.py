@@ -174,12 +174,12 @@ _MIN_ROWS = 64
 def _number_rows(text: bytes) -> list[tuple[int, int, np.ndarray]]:
     """(begin, end, array) of every [[n, n, n], ...] array of at least _MIN_ROWS rows."""
     ffi, lib = _core.ffi, _core.lib
-    values = np.empty(len(text) // 2 + 1, dtype=np.uint64)  # enough: each number takes 2 bytes or more
+    values = np.empty(len(text) // 2 + 1, dtype=np.uint64)  # an array's values start at slot begin / 2
     capacity = len(text) // (8 * _MIN_ROWS) + 1
     found = ffi.new("zr_json_rows[]", capacity)
     count, err = ffi.new("uint64_t *"), ffi.new("zr_error *")
     status = lib.zr_json_find_rows(ffi.from_buffer(text), len(text), _MIN_ROWS, found, capacity, count,
-                                   ffi.from_buffer(values, require_writable=True), len(values), err)
+                                   ffi.from_buffer(values, require_writable=True), len(values), 0, err)
     _core.check(status, err)
     rows = []
     for a in found[0:count[0]]:

@@ -1,7 +1,8 @@
-// Reading scenes: the arrays of rows of three numbers in a scene's JSON text, parsed
-// in one pass, so that the binding's JSON parser sees only the rest (zr_json_find_rows);
+// Reading scenes: the arrays of rows of three numbers in a scene's JSON text, parsed by
+// one worker per part of the text, so that the binding's JSON parser sees only the rest
+// (zr_json_find_rows);
 // and the base64 strings of the scene format's binary arrays, found (zr_json_find_base64)
-// and decoded (zr_base64_decode).
+// and decoded (zr_base64_decode_spans, zr_base64_decode).
 #include "parallel.hpp"
 #include "status.hpp"
 
@@ -275,13 +276,14 @@ bool decode_groups(const unsigned char *p, uint64_t groups, uint8_t *out) {
 }
 
 #if defined(__x86_64__)
-// The same, 16 characters to 12 bytes at a time (about 4x the table's speed): each
+// The same, 16 characters to 12 bytes at a time (1.6x the table's speed here): each
 // character's value is its byte plus the offset of the one range (A-Z, a-z, 0-9, '+',
 // '/') it falls in; pshufb then packs the 6-bit values. Bytes >= 0x80 are negative as
 // signed and fall in no range.
 __attribute__((target("ssse3"))) bool decode_groups_ssse3(const unsigned char *p, uint64_t groups, uint8_t *out) {
     auto in = [](__m128i c, char lo, char hi) {
-        return _mm_and_si128(_mm_cmpgt_epi8(c, _mm_set1_epi8(char(lo - 1))), _mm_cmplt_epi8(c, _mm_set1_epi8(char(hi + 1))));
+        return _mm_and_si128(_mm_cmpgt_epi8(c, _mm_set1_epi8(char(lo - 1))),
+                             _mm_cmplt_epi8(c, _mm_set1_epi8(char(hi + 1))));
     };
     const __m128i pack = _mm_setr_epi8(2, 1, 0, 6, 5, 4, 10, 9, 8, 14, 13, 12, -1, -1, -1, -1);
     __m128i valid = _mm_set1_epi8(-1);
@@ -403,8 +405,8 @@ extern "C" int32_t zr_base64_decode(const char *text, uint64_t length, uint8_t *
     });
 }
 
-extern "C" int32_t zr_base64_decode_spans(const char *text, uint64_t length, const zr_json_span *spans, uint64_t n_spans,
-                                          uint8_t *out, uint64_t capacity, const uint64_t *offsets,
+extern "C" int32_t zr_base64_decode_spans(const char *text, uint64_t length, const zr_json_span *spans,
+                                          uint64_t n_spans, uint8_t *out, uint64_t capacity, const uint64_t *offsets,
                                           uint64_t *written, int32_t threads, zr_error *err) {
     return zr::guarded(err, [&] {
         if ((length && !text) || (n_spans && (!spans || !offsets || !written)) || (capacity && !out))

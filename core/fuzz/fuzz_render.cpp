@@ -64,8 +64,8 @@ void scan_json(const uint8_t *data, size_t size) {
         if (a.begin < end || a.end > size || a.end < a.begin + 7 || data[a.begin] != '[' || data[a.end - 1] != ']' ||
             a.first < slots || a.rows == 0 || a.first + 3 * a.rows > values.size())
             __builtin_trap();
-        if (a.begin != b.begin || a.end != b.end || a.rows != b.rows || a.first != b.first ||
-            a.integers != b.integers || std::memcmp(&values[a.first], &values_alone[a.first], 24 * a.rows))
+        if (a.begin != b.begin || a.end != b.end || a.rows != b.rows || a.integers != b.integers ||
+            a.first > a.begin / 2 || std::memcmp(&values[a.first], &values_alone[b.first], 24 * a.rows))
             __builtin_trap();
         end = a.end, slots = a.first + 3 * a.rows;
     }

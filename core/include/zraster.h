@@ -231,11 +231,12 @@ typedef struct zr_json_rows {
     int32_t integers;    /* 1: the slots hold int64; 0: double */
 } zr_json_rows;
 
-/* Scans text on up to `threads` workers (0 = one per core; the result is the same for
- * any count); writes at most max_arrays zr_json_rows to arrays (in text order) and
- * their values into values, max_values 8-byte slots: an array's values start at slot
- * begin / 2, so length / 2 slots always suffice (slots between arrays are left as they
- * were). An array that does not fit is left out. *n_arrays: how many were written. */
+/* Scans text on up to `threads` workers (0 = one per core; the arrays and their values
+ * are the same for any count, their slots may not be); writes at most max_arrays
+ * zr_json_rows to arrays (in text order) and their values into values, max_values
+ * 8-byte slots: an array's values start at slot `first`, at most begin / 2, so
+ * length / 2 slots always suffice (slots in no array may be written too). An array
+ * that does not fit is left out. *n_arrays: how many were written. */
 int32_t zr_json_find_rows(const char *text, uint64_t length, uint64_t min_rows,
                           zr_json_rows *arrays, uint64_t max_arrays, uint64_t *n_arrays,
                           void *values, uint64_t max_values, int32_t threads, zr_error *err);

@@ -162,12 +162,14 @@ std::vector<const char *> part_starts(const char *text, const char *end, int par
 }
 
 // The arrays that begin in [from, until), scanning on past until to finish the last
-// one. An array's values go to slot begin / 2: an array of r rows takes at least
-// 8r + 1 characters for its 3r values, so no two arrays' slots overlap, whichever
-// worker found them, and length / 2 slots hold them all.
+// one. A worker's values start at slot b / 2, b where its first candidate begins, and
+// pack from there (so few pages are touched): an array of r rows takes at least 8r + 1
+// characters for its 3r values, so the next free slot never passes begin / 2 of the
+// next array, whichever worker finds it, and length / 2 slots hold them all.
 void find_rows(const char *text, const char *from, const char *until, const char *end, uint64_t min_rows,
                uint64_t *slots, uint64_t max_values, std::vector<zr_json_rows> &found) {
     const char *p = from;
+    uint64_t next = UINT64_MAX;  // the next free slot, from the first candidate on
     while (p < until) {
         if (*p == '"') {
             p = skip_string(p, end);
@@ -183,12 +185,14 @@ void find_rows(const char *text, const char *from, const char *until, const char
             ++p;
             continue;
         }
-        const uint64_t first = uint64_t(p - text) / 2;
-        RowsParser rows(p, end, slots + std::min(first, max_values), max_values - std::min(first, max_values));
+        if (next == UINT64_MAX) next = uint64_t(p - text) / 2;
+        const uint64_t first = std::min(next, max_values);
+        RowsParser rows(p, end, slots + first, max_values - first);
         uint64_t n = 0;
         bool integers = false;
         if (rows.parse(n, integers) && n >= min_rows) {
             found.push_back({uint64_t(p - text), uint64_t(rows.position() - text), n, first, integers ? 1 : 0});
+            next = first + 3 * n;
             p = rows.position();
         } else {
             p = q;  // not one: look inside it (a list of such arrays, say)

@@ -281,7 +281,7 @@ static void test_base64_spans_are_decoded(void) {
 }
 
 /* Wherever the workers' parts begin (inside a string that looks like rows, inside an
- * array, between them), they find what one worker finds, values at the same slots. */
+ * array, between them), they find what one worker finds, with the same values. */
 static void test_rows_are_found_alike_by_any_workers(void) {
     char text[4096];
     size_t at = 0;
@@ -301,8 +301,8 @@ static void test_rows_are_found_alike_by_any_workers(void) {
         CHECK(zr_json_find_rows(text, at, 1, arrays, 8, &n, values, 2048, threads, &err) == ZR_OK && n == n_one);
         for (uint64_t i = 0; i < n && i < n_one; ++i)
             CHECK(arrays[i].begin == one[i][0] && arrays[i].end == one[i][1] && arrays[i].rows == one[i][2] &&
-                  arrays[i].first == one[i][3] && (uint64_t)arrays[i].integers == one[i][4] &&
-                  memcmp(values + one[i][3], values_one + one[i][3], 24 * one[i][2]) == 0);
+                  (uint64_t)arrays[i].integers == one[i][4] && arrays[i].first <= arrays[i].begin / 2 &&
+                  memcmp(values + arrays[i].first, values_one + one[i][3], 24 * one[i][2]) == 0);
     }
 }
 

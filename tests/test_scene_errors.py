@@ -104,6 +104,8 @@ def test_bad_scene_names_the_field(doc, message):
      "objects[0].mesh.positions[0]: NaN or infinity is not allowed"),
     ('{"objects": [{"mesh": {"positions": [[0, 0, false]], "triangles": []}}]}',
      "objects[0].mesh.positions[0][2]: expected a number, got a boolean"),
+    ('{"objects": [{"primitive": {"type": "cube"}, "transform": [[1%s, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], '
+     '[0, 0, 0, 1]]}]}' % ("0" * 400), "objects[0].transform[0][0]: an integer too large for a double"),
     ('{"width": 4, "width": 8}', "scene: duplicate key 'width'"),
     ('{"width": 4,', "scene: invalid JSON at line 1"),
     (b'{"width": 4 \xff}', "scene: not UTF-8"),

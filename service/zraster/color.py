@@ -30,9 +30,22 @@ def _first_bad_element(values) -> str | None:
         items = row if isinstance(row, (list, tuple)) else [row]
         for j, x in enumerate(items):
             if isinstance(x, bool) or not isinstance(x, (int, float, np.integer, np.floating)):
-                where = f"values[{i}][{j}]" if isinstance(row, (list, tuple)) else f"values[{i}]"
-                return f"{where}: expected a number, got {x!r}"
+                return f"{_where(i, j, row)}: expected a number, got {x!r}"
+            if isinstance(x, int) and x.bit_length() > 1000 and _beyond_double(x):  # JSON allows any integer
+                return f"{_where(i, j, row)}: an integer too large for a double"
     return None
+
+
+def _where(i: int, j: int, row) -> str:
+    return f"values[{i}][{j}]" if isinstance(row, (list, tuple)) else f"values[{i}]"
+
+
+def _beyond_double(x: int) -> bool:
+    try:
+        float(x)
+    except OverflowError:
+        return True
+    return False
 
 
 def _as_array(values, space: str, k: int) -> np.ndarray:

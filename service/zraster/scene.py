@@ -394,7 +394,10 @@ class _Reader:
         if type(value) is not float and type(value) is not int and (  # JSON's own types go straight on
                 isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating))):
             raise SceneError(f"{_spelled(path)}: expected a number, got {_kind(value)}")
-        x = float(value)
+        try:
+            x = float(value)
+        except OverflowError:  # a JSON integer literal of 309 digits or more
+            raise SceneError(f"{_spelled(path)}: an integer too large for a double") from None
         if not math.isfinite(x):
             raise SceneError(f"{_spelled(path)}: NaN or infinity is not allowed")
         if minimum is not None and x < minimum:
@@ -718,12 +721,13 @@ class _Reader:
         rows = value.tolist() if isinstance(value, np.ndarray) else value
         if not isinstance(rows, (list, tuple)) or len(rows) != 4:
             raise SceneError(f"{path}: expected 4 rows of 4 numbers")
-        m = np.empty((4, 4))
         for r, row in enumerate(rows):
             if not isinstance(row, (list, tuple)) or len(row) != 4:
                 raise SceneError(f"{path}[{r}]: expected 4 numbers")
             for c, x in enumerate(row):
-                m[r, c] = self.number(x, f"{path}[{r}][{c}]")
+                if type(x) is not float or not math.isfinite(x):  # a finite JSON float goes straight on
+                    self.number(x, (f"{path}[{r}]", c))
+        m = np.array(rows, dtype=np.float64)
         if list(m[3]) != [0, 0, 0, 1]:
             raise SceneError(f"{path}[3]: an affine matrix has the last row [0, 0, 0, 1]")
         det = _det3(m[:3, :3].tolist())

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import colorsys
 import itertools
+import os
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 import zraster
 from zraster import convert
@@ -247,3 +249,19 @@ def test_contiguous_float64_input_reaches_the_core_without_a_copy(monkeypatch):
     out = convert(colors, "rgb", "lab")
     assert seen[0] is colors
     assert out.shape == (1000, 3)
+
+
+@settings(max_examples=int(os.environ.get("ZRASTER_STRESS_EXAMPLES", "25")) * 8, deadline=None,
+          derandomize=os.environ.get("ZRASTER_STRESS_RANDOM") is None, suppress_health_check=list(HealthCheck))
+@given(st.recursive(st.one_of(st.none(), st.booleans(), st.integers(), st.integers(min_value=10**300, max_value=10**400),
+                              st.floats(), st.text(max_size=4)),
+                    lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=3), inner, max_size=3),
+                    max_leaves=10),
+       st.sampled_from(list(zraster.SPACES) + ["nope"]), st.sampled_from(list(zraster.SPACES) + ["nope"]))
+def test_any_values_convert_or_are_a_value_error(values, src, dst):
+    # what /convert answers 422 to; any other exception would be a 500
+    try:
+        out = convert(values, src, dst)
+    except ValueError:
+        return
+    assert out.dtype == np.float64 and out.shape[-1] == zraster._core.lib.zr_space_components(zraster.SPACES[dst])

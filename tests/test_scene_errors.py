@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 import zraster
 from scenes import lit_spheres
@@ -198,3 +200,53 @@ def test_binary_arrays_are_checked_like_lists():
     out_of_range = _b64(np.array([[0, 1, 7]], dtype=np.uint32))
     with pytest.raises(zraster.SceneError, match=r"triangles\[0\]: index 7 out of range \(3 positions\)"):
         zraster.load({"objects": [{"mesh": {"positions": [[0, 0, 0]] * 3, "triangles": out_of_range}}]})
+
+
+# Any JSON value anywhere: a scene or a SceneError (a 422), never another exception (a 500).
+FULL = {"width": 16, "height": 12, "background": [0.1, 0.2, 0.3], "ambient": 0.1,
+        "camera": {"eye": [0, 0, 4], "target": [0, 0, 0], "up": [0, 1, 0], "fov_y_deg": 50},
+        "lights": [{"type": "point", "position": [0, 0, 3], "intensity": 0.9},
+                   {"type": "directional", "direction": [0, 0, 1]},
+                   {"type": "area", "position": [0, 2, 2], "u": [1, 0, 0], "v": [0, 1, 0], "samples": [2, 2]}],
+        "objects": [{"mesh": dict(MESH, normals=[[0, 0, 1]] * 3),
+                     "transform": {"translate": [0, 0, 0], "rotate_deg": [0, 10, 0], "scale": 1},
+                     "material": {"color": [1, 0, 0], "ka": 0.1, "kd": 0.7, "ks": 0.2, "ns": 8}},
+                    {"primitive": {"type": "sphere", "radius": 0.5, "segments": 8, "rings": 4},
+                     "transform": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]},
+                    {"mesh": {"positions": {"dtype": "float32", "shape": [3, 3],
+                                            "base64": "AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8AAAAA"},
+                              "triangles": [[0, 1, 2]]}}],
+        "render": {"cull": "back", "shading": "phong", "specular": "blinn", "samples": 1, "encoding": "srgb",
+                   "depth": "plane"}}
+
+
+def _paths(node, prefix=()):
+    if prefix:
+        yield prefix
+    items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+    for key, child in items:
+        yield from _paths(child, prefix + (key,))
+
+
+JSON_VALUES = st.recursive(
+    st.one_of(st.none(), st.booleans(), st.integers(), st.integers(min_value=10**300, max_value=10**400),
+              st.floats(), st.text(max_size=8),
+              st.sampled_from([-0.0, 1e308, 5e-324, 1e-400, 2**63, 2**64, -2**63 - 1, 10**400, -10**400])),
+    lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=6), inner, max_size=4),
+    max_leaves=12)
+
+
+@settings(max_examples=int(os.environ.get("ZRASTER_STRESS_EXAMPLES", "25")) * 16, deadline=None,
+          derandomize=os.environ.get("ZRASTER_STRESS_RANDOM") is None, suppress_health_check=list(HealthCheck))
+@given(st.sampled_from(list(_paths(FULL))), JSON_VALUES, st.booleans())
+def test_any_value_anywhere_is_a_scene_or_a_scene_error(path, value, as_text):
+    doc = copy.deepcopy(FULL)
+    node = doc
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    try:
+        scene = zraster.load(json.dumps(doc) if as_text else doc)
+    except zraster.SceneError:
+        return
+    assert zraster.render(scene).shape == (scene.height, scene.width, 3)

@@ -66,6 +66,8 @@ def _as_array(values, space: str, k: int) -> np.ndarray:
                     raise ValueError(f"values[{i}]: {_count(space, k)}, got {n}") from None
             raise
     if isinstance(values, (int, float, np.integer, np.floating)) and not isinstance(values, bool):
+        if isinstance(values, int) and _beyond_double(values):
+            raise ValueError("values: an integer too large for a double")
         return np.asarray([values], dtype=np.float64)
     raise ValueError(f"values: expected a color or a list of colors, got {type(values).__name__}")
 

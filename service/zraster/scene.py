@@ -174,7 +174,7 @@ _MIN_ROWS = 64
 def _number_rows(text: bytes) -> list[tuple[int, int, np.ndarray]]:
     """(begin, end, array) of every [[n, n, n], ...] array of at least _MIN_ROWS rows."""
     ffi, lib = _core.ffi, _core.lib
-    values = np.empty(len(text) // 2 + 1, dtype=np.uint64)  # an array's values start at slot begin / 2
+    values = np.empty(len(text) // 2 + 1, dtype=np.uint64)  # an array's values start at slot begin / 2 or before
     capacity = len(text) // (8 * _MIN_ROWS) + 1
     found = ffi.new("zr_json_rows[]", capacity)
     count, err = ffi.new("uint64_t *"), ffi.new("zr_error *")
@@ -213,7 +213,7 @@ def _base64_strings(text: bytes) -> list[tuple[int, int, Base64Text]]:
         return []
     spans = np.frombuffer(ffi.buffer(found, count * ffi.sizeof("zr_json_span")), dtype=np.uint64).reshape(count, 2)
     sizes = (spans[:, 1] - spans[:, 0] - 2) // 4 * 3
-    slots = (sizes + 63) // 64 * 64  # each array 64-byte aligned, as numpy's own are
+    slots = (sizes + 63) // 64 * 64  # each array 64-byte aligned
     offsets = np.zeros(count, dtype=np.uint64)
     np.cumsum(slots[:-1], out=offsets[1:])
     out = np.empty(int(slots.sum()), dtype=np.uint8)

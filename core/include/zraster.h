@@ -231,12 +231,13 @@ typedef struct zr_json_rows {
     int32_t integers;    /* 1: the slots hold int64; 0: double */
 } zr_json_rows;
 
-/* Scans text on up to `threads` workers (0 = one per core; the arrays and their values
- * are the same for any count, their slots may not be); writes at most max_arrays
- * zr_json_rows to arrays (in text order) and their values into values, max_values
- * 8-byte slots: an array's values start at slot `first`, at most begin / 2, so
- * length / 2 slots always suffice (slots in no array may be written too). An array
- * that does not fit is left out. *n_arrays: how many were written. */
+/* Scans text on up to `threads` workers (0 = one per core, and at most one per MiB of
+ * text; at most 256). The arrays and their values are the same for any count; their
+ * slots may not be. Writes at most max_arrays zr_json_rows to arrays (in text order)
+ * and their values into values, max_values 8-byte slots: an array's values start at
+ * slot `first`, at most begin / 2, so length / 2 slots always suffice (slots in no
+ * array may be written too). An array that does not fit is left out. *n_arrays: how
+ * many were written. */
 int32_t zr_json_find_rows(const char *text, uint64_t length, uint64_t min_rows,
                           zr_json_rows *arrays, uint64_t max_arrays, uint64_t *n_arrays,
                           void *values, uint64_t max_values, int32_t threads, zr_error *err);
@@ -263,7 +264,7 @@ int32_t zr_base64_decode(const char *text, uint64_t length, uint8_t *out, uint64
 
 /* Decodes the strings spans[0 .. n_spans) of text (as zr_json_find_base64 gives them,
  * quotes included) as zr_base64_decode would, on up to `threads` workers (0 = one per
- * core; a long string is shared among them). String i's bytes go to out + offsets[i],
+ * core, at most 256; a long string is shared among them). String i's bytes go to out + offsets[i],
  * which must hold (its length - 2) / 4 * 3 bytes before offsets[i + 1]; written[i] is
  * how many were written, or UINT64_MAX for a string that is not canonical base64 (the
  * binding decides on it). */

@@ -237,9 +237,12 @@ extern "C" int32_t zr_json_find_rows(const char *text, uint64_t length, uint64_t
     return zr::guarded(err, [&] {
         if (!n_arrays || (length && !text) || (max_arrays && !arrays) || (max_values && !values))
             throw zr::Invalid("text, arrays, n_arrays, values: NULL");
+        if (threads < 0 || threads > 256) throw zr::Invalid("threads: must be 0 (one per core) .. 256");
         *n_arrays = 0;
         const char *end = text + length;
-        const std::vector<const char *> starts = zr::part_starts(text, end, zr::worker_count(threads));
+        // One part per MiB at most by default: a thread is not worth less.
+        const int parts = threads > 0 ? threads : int(std::min<uint64_t>(zr::worker_count(0), length / (1 << 20) + 1));
+        const std::vector<const char *> starts = zr::part_starts(text, end, parts);
         std::vector<std::vector<zr_json_rows>> found(starts.size() - 1);
         zr::parallel_for(int(found.size()), found.size(), 1, [&](size_t begin, size_t stop) {
             for (size_t k = begin; k < stop; ++k)
@@ -415,6 +418,7 @@ extern "C" int32_t zr_base64_decode_spans(const char *text, uint64_t length, con
     return zr::guarded(err, [&] {
         if ((length && !text) || (n_spans && (!spans || !offsets || !written)) || (capacity && !out))
             throw zr::Invalid("text, spans, out, offsets, written: NULL");
+        if (threads < 0 || threads > 256) throw zr::Invalid("threads: must be 0 (one per core) .. 256");
         const unsigned char *p = reinterpret_cast<const unsigned char *>(text);
         std::vector<zr::Piece> pieces;
         std::vector<uint64_t> piece_span;

@@ -277,6 +277,7 @@ static void test_base64_spans_are_decoded(void) {
     CHECK(zr_base64_decode_spans(text, at, spans, 1, out, offsets[1] - 6, offsets, written, 1, &err) == ZR_INVALID);
     CHECK(zr_base64_decode_spans(text, spans[0].end - 1, spans, 1, out, capacity, offsets, written, 1, &err) ==
           ZR_INVALID);
+    CHECK(zr_base64_decode_spans(text, at, spans, 5, out, capacity, offsets, written, -1, &err) == ZR_INVALID);
     free(bytes), free(text), free(out);
 }
 
@@ -297,7 +298,9 @@ static void test_rows_are_found_alike_by_any_workers(void) {
         one[i][0] = arrays[i].begin, one[i][1] = arrays[i].end, one[i][2] = arrays[i].rows, one[i][3] = arrays[i].first,
         one[i][4] = (uint64_t)arrays[i].integers;
     CHECK(n_one == 3 && arrays[0].rows == 60 && !arrays[0].integers && arrays[1].rows == 2 && arrays[2].rows == 1);
-    for (int threads = 2; threads <= 64; ++threads) {
+    CHECK(zr_json_find_rows(text, at, 1, arrays, 8, &n, values, 2048, -1, &err) == ZR_INVALID);
+    CHECK(zr_json_find_rows(text, at, 1, arrays, 8, &n, values, 2048, 257, &err) == ZR_INVALID);
+    for (int threads = 2; threads <= 256; threads += threads < 64 ? 1 : 64) {
         CHECK(zr_json_find_rows(text, at, 1, arrays, 8, &n, values, 2048, threads, &err) == ZR_OK && n == n_one);
         for (uint64_t i = 0; i < n && i < n_one; ++i)
             CHECK(arrays[i].begin == one[i][0] && arrays[i].end == one[i][1] && arrays[i].rows == one[i][2] &&

@@ -397,8 +397,9 @@ def test_an_unrotated_transform_is_its_scale_bit_for_bit(scale):
 
 # ---- a cold start -----------------------------------------------------------
 
-def test_import_needs_no_c_parser_and_no_package_metadata():
-    code = "import sys, zraster; print(sorted(m for m in ('pycparser', 'importlib.metadata', 'OpenImageIO') if m in sys.modules))"
+def test_import_needs_no_c_parser_no_package_metadata_and_no_dataclasses():
+    modules = ('pycparser', 'importlib.metadata', 'OpenImageIO', 'dataclasses')  # each cost milliseconds
+    code = f"import sys, zraster; print(sorted(m for m in {modules!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd="/")
     assert out.stdout.strip() == "[]"
 

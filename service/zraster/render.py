@@ -5,11 +5,11 @@ from __future__ import annotations
 import atexit
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, fields
 
 import numpy as np
 
 from . import _core
+from ._record import Record
 from .scene import Scene, SceneError, load
 
 _PROJECTION = {"perspective": 0, "orthographic": 1}
@@ -23,38 +23,22 @@ SIMD = {"auto": 0, "baseline": 1, "avx2": 2, "avx512": 3}
 _SIMD_NAME = {v: k for k, v in SIMD.items()}
 
 
-@dataclass(frozen=True)
-class Stats:
-    """What one render did, stage by stage (see zr_stats in zraster.h)."""
+class Stats(Record):
+    """What one render did, stage by stage (see zr_stats in zraster.h): integer counts and
+    bytes, simd (the lighting's instruction set: "baseline", "avx2" or "avx512") and the
+    seconds_ of each stage."""
 
-    triangles_in: int
-    objects_outside: int
-    triangles_outside: int
-    triangles_culled: int
-    triangles_edge_on: int
-    triangles_clipped: int
-    triangles_rasterized: int
-    fragments_tested: int
-    fragments_passed: int
-    samples_shaded: int
-    lights_expanded: int
-    lighting_evaluations: int
-    specular_evaluations: int
-    bands_cleared: int
-    depth_buffer: int
-    sample_buffer: int
-    simd: str  # the lighting's instruction set: "baseline", "avx2" or "avx512"
-    memory_geometry: int
-    memory_bands: int
-    seconds_setup: float
-    seconds_cull_clip: float
-    seconds_raster: float
-    seconds_shade: float
-    seconds_resolve: float
-    seconds_on_rows: float
+    __slots__ = ("triangles_in", "objects_outside", "triangles_outside", "triangles_culled", "triangles_edge_on",
+                 "triangles_clipped", "triangles_rasterized", "fragments_tested", "fragments_passed",
+                 "samples_shaded", "lights_expanded", "lighting_evaluations", "specular_evaluations",
+                 "bands_cleared", "depth_buffer", "sample_buffer", "simd", "memory_geometry", "memory_bands",
+                 "seconds_setup", "seconds_cull_clip", "seconds_raster", "seconds_shade", "seconds_resolve",
+                 "seconds_on_rows")
 
-    def as_dict(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+    def __init__(self, **fields: int | float | str):
+        if fields.keys() != set(self.__slots__):
+            raise TypeError(f"Stats: expected exactly the fields {', '.join(self.__slots__)}")
+        self._init(fields)
 
 
 class Cancel:
@@ -72,12 +56,16 @@ class Cancel:
         return bool(self._flag[0])
 
 
-@dataclass(frozen=True, eq=False)
-class RenderResult:
-    image: np.ndarray  # (H, W, 3) uint8, row 0 at the top
-    linear: np.ndarray | None  # (H, W, 3) float32 mean sample intensity, unclamped
-    depth: np.ndarray | None  # (H, W) float64 eye-space depth of the nearest surface, inf if none
-    stats: Stats
+class RenderResult(Record):
+    """image: (H, W, 3) uint8, row 0 at the top; linear: (H, W, 3) float32 mean sample
+    intensity, unclamped; depth: (H, W) float64 eye-space depth of the nearest surface, inf
+    where there is none; each None unless asked for."""
+
+    __slots__ = ("image", "linear", "depth", "stats")
+    __eq__, __hash__ = object.__eq__, object.__hash__  # holds arrays: equal only to itself
+
+    def __init__(self, image: np.ndarray, linear: np.ndarray | None, depth: np.ndarray | None, stats: Stats):
+        self._init(locals())
 
 
 # Workspaces keep a render's big arrays for the next render (zr_workspace_new), so warm
@@ -219,7 +207,7 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
         _core.check(status, err)
     except ValueError as e:  # a rule only the core can check, e.g. numerically parallel up
         raise SceneError(str(e)) from None
-    counts = {f.name: getattr(stats, f.name) for f in fields(Stats) if f.name != "simd"}
+    counts = {name: getattr(stats, name) for name in Stats.__slots__ if name != "simd"}
     return RenderResult(image, hdr, z, Stats(**counts, simd=_SIMD_NAME[stats.simd]))
 
 

@@ -12,12 +12,12 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping  # not typing's: its isinstance costs a detour
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from . import _core
+from ._record import Record
 
 MAX_SIDE = 32768  # ZR_MAX_IMAGE_SIDE
 
@@ -30,80 +30,77 @@ class SceneTooLarge(SceneError):
     """A valid scene beyond the caller's limits (the service answers 413)."""
 
 
-@dataclass(frozen=True)
-class Limits:
-    """What a caller (the service) accepts; None means only the core's own bounds."""
+class Limits(Record):
+    """What a caller (the service) accepts; None means only the core's own bounds.
+    max_samples bounds width * height * render.samples."""
 
-    max_side: int | None = None
-    max_samples: int | None = None  # width * height * render.samples
-    max_triangles: int | None = None
+    __slots__ = ("max_side", "max_samples", "max_triangles")
 
-
-@dataclass(frozen=True)
-class Camera:
-    projection: str = "perspective"
-    eye: tuple[float, float, float] = (0.0, 0.0, 5.0)
-    target: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    up: tuple[float, float, float] = (0.0, 1.0, 0.0)
-    fov_y_deg: float = 45.0
-    ortho_height: float = 2.0
-    near: float = 0.1
-    far: float = 100.0
+    def __init__(self, max_side: int | None = None, max_samples: int | None = None,
+                 max_triangles: int | None = None):
+        self._init(locals())
 
 
-@dataclass(frozen=True)
-class Light:
-    type: str
-    intensity: tuple[float, float, float]
-    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    direction: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    u: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    v: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    samples: tuple[int, int] = (4, 4)
+Vec3 = tuple[float, float, float]
 
 
-@dataclass(frozen=True)
-class Material:
-    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    ka: float = 0.1
-    kd: float = 0.7
-    ks: float = 0.2
-    ns: float = 32.0
+class Camera(Record):
+    __slots__ = ("projection", "eye", "target", "up", "fov_y_deg", "ortho_height", "near", "far")
+
+    def __init__(self, projection: str = "perspective", eye: Vec3 = (0.0, 0.0, 5.0), target: Vec3 = (0.0, 0.0, 0.0),
+                 up: Vec3 = (0.0, 1.0, 0.0), fov_y_deg: float = 45.0, ortho_height: float = 2.0,
+                 near: float = 0.1, far: float = 100.0):
+        self._init(locals())
 
 
-@dataclass(frozen=True, eq=False)
-class Object:
+class Light(Record):
+    __slots__ = ("type", "intensity", "position", "direction", "u", "v", "samples")
+
+    def __init__(self, type: str, intensity: Vec3, position: Vec3 = (0.0, 0.0, 0.0),
+                 direction: Vec3 = (0.0, 0.0, 0.0), u: Vec3 = (0.0, 0.0, 0.0), v: Vec3 = (0.0, 0.0, 0.0),
+                 samples: tuple[int, int] = (4, 4)):
+        self._init(locals())
+
+
+class Material(Record):
+    __slots__ = ("color", "ka", "kd", "ks", "ns")
+
+    def __init__(self, color: Vec3 = (1.0, 1.0, 1.0), ka: float = 0.1, kd: float = 0.7, ks: float = 0.2,
+                 ns: float = 32.0):
+        self._init(locals())
+
+
+class Object(Record):
     """A mesh in the world: float64 (N, 3) positions, optional normals, uint32 (M, 3)
-    triangles, the row-major 4x4 model matrix and the material."""
+    triangles, the row-major 4x4 model matrix and the material. convex: a primitive,
+    closed and convex (or one flat square)."""
 
-    positions: np.ndarray
-    triangles: np.ndarray
-    normals: np.ndarray | None
-    matrix: np.ndarray
-    material: Material
-    convex: bool = False  # a primitive: closed and convex (or one flat square)
+    __slots__ = ("positions", "triangles", "normals", "matrix", "material", "convex")
+    __eq__, __hash__ = object.__eq__, object.__hash__  # holds arrays: equal only to itself
 
-
-@dataclass(frozen=True)
-class RenderOptions:
-    cull: str = "back"
-    shading: str = "phong"
-    specular: str = "blinn"
-    samples: int = 1
-    encoding: str = "linear"
-    depth: str = "plane"  # zraster's addition: "plane" or the lecture's "incremental"
+    def __init__(self, positions: np.ndarray, triangles: np.ndarray, normals: np.ndarray | None,
+                 matrix: np.ndarray, material: Material, convex: bool = False):
+        self._init(locals())
 
 
-@dataclass(frozen=True, eq=False)
-class Scene:
-    width: int = 512
-    height: int = 512
-    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    camera: Camera = field(default_factory=Camera)
-    ambient: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    lights: tuple[Light, ...] = ()
-    objects: tuple[Object, ...] = ()
-    render: RenderOptions = field(default_factory=RenderOptions)
+class RenderOptions(Record):
+    """How to render; depth is zraster's addition: "plane" or the lecture's "incremental"."""
+
+    __slots__ = ("cull", "shading", "specular", "samples", "encoding", "depth")
+
+    def __init__(self, cull: str = "back", shading: str = "phong", specular: str = "blinn", samples: int = 1,
+                 encoding: str = "linear", depth: str = "plane"):
+        self._init(locals())
+
+
+class Scene(Record):
+    __slots__ = ("width", "height", "background", "camera", "ambient", "lights", "objects", "render")
+    __eq__, __hash__ = object.__eq__, object.__hash__  # holds arrays: equal only to itself
+
+    def __init__(self, width: int = 512, height: int = 512, background: Vec3 = (0.0, 0.0, 0.0),
+                 camera: Camera = Camera(), ambient: Vec3 = (0.0, 0.0, 0.0), lights: tuple[Light, ...] = (),
+                 objects: tuple[Object, ...] = (), render: RenderOptions = RenderOptions()):
+        self._init(locals())  # the default camera and options are shared: they are immutable
 
     @property
     def triangle_count(self) -> int:

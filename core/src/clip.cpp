@@ -250,7 +250,7 @@ void cull_and_clip(Frame &f) {
     const uint64_t total = f.placed.empty() ? 0
         : f.placed.back().first_triangle + f.scene.objects[f.placed.back().object].n_triangles;
     // Fixed shares: results never depend on them, only the balance does.
-    const uint64_t n_shares = std::max<uint64_t>(1, std::min<uint64_t>(uint64_t(f.threads) * 4, total / 16384));
+    const uint64_t n_shares = std::max<uint64_t>(1, std::min<uint64_t>(uint64_t(f.threads) * kPiecesPerWorker, total / 16384));
     f.shares.assign(n_shares, Share{});
     for (uint64_t c = 0; c < n_shares; ++c) {
         f.shares[c].begin = total * c / n_shares, f.shares[c].end = total * (c + 1) / n_shares;

@@ -306,7 +306,7 @@ extern "C" int32_t zr_convert(int32_t src, int32_t dst, const double *in, uint64
         const Models m = make_models();
         const bool from_xyz = in_xyz_family(src), to_xyz = in_xyz_family(dst);
         // Rows are independent: large batches are shared out among the cores, and the
-        // first failing chunk's first bad row is the one reported.
+        // first bad row is the one reported (parallel_for rethrows the first failing piece's).
         parallel_for(worker_count(0), size_t(n), 65536, [&](size_t begin, size_t end) {
             double row_out[4];
             for (size_t i = begin; i < end; ++i) {

@@ -210,6 +210,22 @@ static void test_convert_white_to_yiq(void) {
     CHECK(zr_convert(99, ZR_YIQ, white, 1, yiq, &err) == ZR_INVALID);
 }
 
+/* A batch is shared out in pieces among the cores; the first bad row is reported, whichever
+   piece a worker took first. */
+static void test_the_first_bad_row_of_a_batch_is_reported(void) {
+    const uint64_t n = 600000;
+    double *rgb = calloc(3 * n, sizeof(double)), *yiq = malloc(3 * n * sizeof(double));
+    zr_error err;
+    rgb[3 * 590000] = rgb[3 * 200000 + 1] = rgb[3 * 70001 + 2] = NAN;
+    CHECK(zr_convert(ZR_RGB, ZR_YIQ, rgb, n, yiq, &err) == ZR_INVALID);
+    CHECK(strcmp(err.message, "values[70001]: NaN or infinity") == 0);
+    rgb[3 * 70001 + 2] = 0;
+    CHECK(zr_convert(ZR_RGB, ZR_YIQ, rgb, n, yiq, &err) == ZR_INVALID);
+    CHECK(strcmp(err.message, "values[200000]: NaN or infinity") == 0);
+    free(rgb);
+    free(yiq);
+}
+
 /* Only a "base64" key's long string value without escapes is found, quotes included. */
 static void test_base64_strings_are_found(void) {
     const char *text = "{\"a\": \"\\\"base64\\\": \\\"QUJD\\\"\", \"base64\" : \"QUJDRA==\", "
@@ -327,6 +343,7 @@ int main(void) {
     test_base64_spans_are_decoded();
     test_rows_are_found_alike_by_any_workers();
     test_convert_white_to_yiq();
+    test_the_first_bad_row_of_a_batch_is_reported();
     test_sphere_counts();
     if (failures) fprintf(stderr, "%d check(s) failed\n", failures);
     else printf("core tests passed\n");

@@ -266,6 +266,8 @@ void cull_and_clip(Frame &f) {
     f.kind.resize(total);
     f.triangles.reserve(total + total / 8 + 64);
     f.triangles.resize(total);
+    f.band_span.reserve(f.triangles.capacity());
+    f.band_span.resize(total);
     if (flat) f.flat_color.resize(total);
 
     // 1. Classify every triangle; set up the ones drawn as they are and count their bands.
@@ -295,7 +297,7 @@ void cull_and_clip(Frame &f) {
                 out.back = k & kBack;
                 out.culled = k & kCulled;
                 count.drawn++;
-                if (setup_triangle(f, out)) count_bands(f, out, share);
+                f.band_span[t] = setup_triangle(f, out) ? count_bands(f, out, share) : kNoBands;
                 if (flat) f.flat_color[t] = flat_color(f, at, t, k & kBack, count.lighting);
             }
         }
@@ -322,7 +324,8 @@ void cull_and_clip(Frame &f) {
             dvec3 color = n > 0 && flat ? flat_color(f, at, t, f.kind[t] & kBack, counts[c].lighting) : dvec3(0);
             for (uint64_t i = first; i < first + uint64_t(n); ++i) {
                 if (flat) f.flat_color.push_back(color);
-                if (setup_triangle(f, f.triangles[i])) count_bands(f, f.triangles[i], f.shares[c]);
+                f.band_span.push_back(setup_triangle(f, f.triangles[i]) ? count_bands(f, f.triangles[i], f.shares[c])
+                                                                        : kNoBands);
             }
         }
     bin_triangles(f);

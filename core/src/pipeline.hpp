@@ -41,6 +41,9 @@ constexpr int64_t kSubpixel = int64_t(1) << kSubpixelBits;
 // Window coordinates stay within +-2^21 px, so edge functions fit in int64.
 constexpr double kGuardPixels = double(1 << 21);
 constexpr uint32_t kNoTriangle = 0xffffffffu;
+// Band spans are two 16-bit band numbers; this one, first 1 > last 0, holds none.
+constexpr uint32_t kNoBands = 1;
+static_assert(ZR_MAX_IMAGE_SIDE / 16 < 0xffff, "band numbers fit 16 bits");
 
 // Which planes a clip-space point is beyond (clip.cpp's outcode).
 enum : unsigned {
@@ -187,13 +190,14 @@ struct Arrays {
     BigVector<uint8_t> kind;              // per triangle of the placed objects: clip.cpp's decision
     BigVector<Triangle> triangles;        // slot t: triangle t of the placed objects; then fans
     BigVector<dvec3> flat_color;          // flat only, per triangle slot
+    BigVector<uint32_t> band_span;        // per drawn triangle slot: its first band | last band << 16
     BigVector<uint32_t> bin;              // every band's triangles, one band after the other
 
     // Every array, for what is done to all of them.
     template <class Self, class Visit>
     static void each(Self &a, Visit visit) {
         visit(a.vertices), visit(a.derived_normal), visit(a.face_cross), visit(a.vertex_color), visit(a.kind);
-        visit(a.triangles), visit(a.flat_color), visit(a.bin);
+        visit(a.triangles), visit(a.flat_color), visit(a.band_span), visit(a.bin);
     }
     void clear() { each(*this, [](auto &v) { v.clear(); }); }  // sizes to 0, memory kept
     // Bytes of the arrays, each counted by count(array): its size() or its capacity().
@@ -244,7 +248,8 @@ void cull_and_clip(Frame &f);                      // clip.cpp
 bool project_vertex(const Frame &f, Vertex &v);    // clip.cpp
 unsigned outcode(const dvec4 &c, double guard);    // clip.cpp
 bool setup_triangle(const Frame &f, Triangle &tri);  // raster.cpp: orientation, bounds, depth plane
-void count_bands(const Frame &f, const Triangle &tri, Share &share);  // raster.cpp
+// The bands a set-up triangle covers, counted in its share; its band_span.
+uint32_t count_bands(const Frame &f, const Triangle &tri, Share &share);  // raster.cpp
 void bin_triangles(Frame &f);                      // raster.cpp: the bands' lists from the shares
 void raster_band(const Frame &f, Band &b, bool keep_depth);  // raster.cpp
 void shade_band(const Frame &f, Band &b, const zr_target &target);  // shade.cpp

@@ -139,11 +139,14 @@ bool setup_triangle(const Frame &f, Triangle &tri) {
     return true;
 }
 
-void count_bands(const Frame &f, const Triangle &tri, Share &share) {
-    for (int64_t band = tri.r0 >> f.band_shift; band <= tri.r1 >> f.band_shift; ++band) share.bands[size_t(band)]++;
+uint32_t count_bands(const Frame &f, const Triangle &tri, Share &share) {
+    const uint32_t first = uint32_t(tri.r0 >> f.band_shift), last = uint32_t(tri.r1 >> f.band_shift);
+    for (uint32_t band = first; band <= last; ++band) share.bands[band]++;
+    return first | last << 16;
 }
 
-// Each band's list, in scene order: every share fills its part of each band's list.
+// Each band's list, in scene order: every share fills its part of each band's list. It
+// reads the 4-byte band spans, not the 64-byte triangles: at 1M triangles, 4 MB, not 64.
 void bin_triangles(Frame &f) {
     const size_t bands = f.bin_start.size() - 1;
     std::vector<uint64_t> cursor(f.shares.size() * bands);  // cursor[share * bands + band]
@@ -155,10 +158,8 @@ void bin_triangles(Frame &f) {
     f.bin_start[bands] = at;
     f.bin.resize(at);
     auto add = [&](uint64_t *share_cursor, uint32_t t) {
-        const Triangle &tri = f.triangles[t];
-        if (tri.k0 > tri.k1) return;
-        for (int64_t band = tri.r0 >> f.band_shift; band <= tri.r1 >> f.band_shift; ++band)
-            f.bin[share_cursor[band]++] = t;
+        const uint32_t span = f.band_span[t];
+        for (uint32_t band = span & 0xffff; band <= span >> 16; ++band) f.bin[share_cursor[band]++] = t;
     };
     parallel_for(f.threads, f.shares.size(), 1, [&](size_t s0, size_t s1) {
         for (size_t s = s0; s < s1; ++s)

@@ -112,7 +112,10 @@ void face_weighted_normals(Frame &f, const zr_object &o, dvec3 *n) {
             range[b] = {lo, hi};
         }
     });
-    parallel_for(f.threads, o.n_positions, 65536, [&](size_t begin, size_t end) {
+    // One piece per worker: a piece reads every block of faces that touches its range, all
+    // of them when the indices are scattered.
+    const size_t per_worker = (o.n_positions + size_t(f.threads) - 1) / size_t(f.threads);
+    parallel_for(f.threads, o.n_positions, std::max<size_t>(65536, per_worker), [&](size_t begin, size_t end) {
         std::fill(n + begin, n + end, dvec3(0));
         for (uint64_t b = 0; b < blocks; ++b) {
             if (range[b].second < begin || range[b].first >= end) continue;

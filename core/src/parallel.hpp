@@ -17,6 +17,12 @@ inline int worker_count(int32_t wanted) {
     return wanted > 0 ? wanted : int(std::max(1u, std::min(64u, std::thread::hardware_concurrency())));
 }
 
+// Workers for a pass over `elements` small items: one below 64 Ki, where starting a
+// thread costs more than it saves.
+inline int worth_threads(int32_t wanted, uint64_t elements) {
+    return elements < (uint64_t(1) << 16) ? 1 : worker_count(wanted);
+}
+
 // Pieces per worker: a worker on a core the machine slows down takes fewer of them.
 constexpr size_t kPiecesPerWorker = 8;
 

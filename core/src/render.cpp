@@ -116,15 +116,29 @@ void check_light(const zr_light &l, uint64_t i) {
                 at + ".samples: each must be 1 .. 1024");
 }
 
-void check_object(const zr_object &o, uint64_t i) {
+// check(begin, end) over [0, n) in chunks on `workers`: true if it holds for every chunk.
+template <class Check>
+bool every_chunk(int workers, size_t n, Check check) {
+    std::atomic<bool> ok{true};
+    parallel_for(workers, n, size_t(1) << 18, [&](size_t begin, size_t end) {
+        if (!check(begin, end)) ok = false;
+    });
+    return ok;
+}
+
+// workers: for the arrays of a lone big object (a scene of many is checked object by object).
+void check_object(const zr_object &o, uint64_t i, int workers) {
     std::string at = "objects[" + std::to_string(i) + "]";
     require(o.n_positions == 0 || o.positions, at + ".positions: NULL");
     require(o.n_triangles == 0 || o.triangles, at + ".triangles: NULL");
     require(o.n_positions < (uint64_t(1) << 31), at + ".positions: too many");
-    require(finite(o.positions, 3 * o.n_positions), at + ".positions: values must be finite");
-    require(!o.normals || finite(o.normals, 3 * o.n_positions),
-            at + ".normals: values must be finite");
-    if (!all_below(o.triangles, 3 * o.n_triangles, o.n_positions))
+    auto finite_values = [&](const double *v) {
+        return every_chunk(workers, 3 * o.n_positions, [&](size_t b, size_t e) { return finite(v + b, e - b); });
+    };
+    require(finite_values(o.positions), at + ".positions: values must be finite");
+    require(!o.normals || finite_values(o.normals), at + ".normals: values must be finite");
+    if (!every_chunk(workers, 3 * o.n_triangles,
+                     [&](size_t b, size_t e) { return all_below(o.triangles + b, e - b, o.n_positions); }))
         for (uint64_t t = 0;; ++t)  // the first one out of range, for the message
             if (o.triangles[t] >= o.n_positions)
                 throw Invalid(at + ".triangles[" + std::to_string(t / 3) + "]: index " +
@@ -285,10 +299,15 @@ void check_scene(const zr_scene &s) {
     for (uint64_t i = 0; i < s.n_lights; ++i) check_light(s.lights[i], i);
     uint64_t positions = 0, triangles = 0;
     for (uint64_t i = 0; i < s.n_objects; ++i) {
-        check_object(s.objects[i], i);
         positions += s.objects[i].n_positions;
         triangles += s.objects[i].n_triangles;
     }
+    // A big scene's objects on every worker: their arrays are a pass over all of it. The
+    // first bad object is the one reported (parallel_for rethrows the first failing piece's).
+    const int workers = worth_threads(s.threads, positions + triangles);
+    parallel_for(workers, s.n_objects, 1, [&](size_t begin, size_t end) {
+        for (size_t i = begin; i < end; ++i) check_object(s.objects[i], i, s.n_objects == 1 ? workers : 1);
+    });
     require(positions < (uint64_t(1) << 31), "objects: more than 2^31 positions in all");
     require(triangles < (uint64_t(1) << 31), "objects: more than 2^31 triangles in all");
 }

@@ -160,13 +160,23 @@ void store_vertex(Vertex &dst, const Vertex &src, bool stream) {
 }  // namespace
 
 void transform_objects(Frame &f) {
+    // Which objects lie outside, on every worker for a big scene: a pass over all positions.
+    uint64_t positions = 0;
+    for (uint64_t i = 0; i < f.scene.n_objects; ++i) positions += f.scene.objects[i].n_positions;
+    std::vector<uint8_t> outside(f.scene.n_objects);
+    parallel_for(worth_threads(f.threads, positions), f.scene.n_objects, 1, [&](size_t begin, size_t end) {
+        for (size_t i = begin; i < end; ++i) {
+            const zr_object &o = f.scene.objects[i];
+            outside[i] = o.n_positions == 0 || bounds_outside(f.camera.view_proj * model_matrix(o.matrix), o);
+        }
+    });
     uint64_t vertices = 0, triangles = 0;
     for (uint64_t i = 0; i < f.scene.n_objects; ++i) {
         const zr_object &o = f.scene.objects[i];
         f.stats.triangles_in += o.n_triangles;
         dmat4 model = model_matrix(o.matrix);
         dmat3 normal_to_world = normal_matrix(model);
-        if (o.n_positions == 0 || bounds_outside(f.camera.view_proj * model, o)) {
+        if (outside[i]) {
             f.stats.objects_outside++;
             f.stats.triangles_outside += o.n_triangles;
             continue;

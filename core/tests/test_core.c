@@ -115,6 +115,47 @@ static void test_bad_input_is_reported_not_fatal(void) {
     CHECK(zr_render(&s, &target, NULL, NULL) == ZR_INVALID);
 }
 
+/* A big scene is checked on every worker, object by object or a lone object in chunks;
+   the first bad object or value is still the one reported, for any number of threads. */
+static void test_a_big_scene_reports_its_first_fault(void) {
+    enum { N = 300, P = 200000 }; /* P: 600 000 values, cut into chunks */
+    zr_object objects[N], big;
+    zr_scene s = quad_scene(&objects[0], 8, 8);
+    uint8_t rgb[8 * 8 * 3];
+    zr_target target = {rgb, NULL, NULL};
+    zr_error err;
+    double *many = malloc(3 * 300 * sizeof(double)), *nan_at_120 = malloc(3 * 300 * sizeof(double));
+    for (int i = 0; i < 900; ++i) many[i] = nan_at_120[i] = (i % 7) * 0.1;
+    nan_at_120[451] = NAN;
+    for (int i = 0; i < N; ++i) {
+        quad_scene(&objects[i], 8, 8);
+        objects[i].positions = many, objects[i].n_positions = 300; /* 90 000 positions in all */
+    }
+    objects[120].positions = objects[250].positions = nan_at_120;
+    s.objects = objects, s.n_objects = N;
+    for (int threads = 0; threads <= 3; ++threads) {
+        s.threads = threads;
+        CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID &&
+              strcmp(err.message, "objects[120].positions: values must be finite") == 0);
+    }
+    double *positions = malloc(3 * (size_t)P * sizeof(double));
+    uint32_t *triangles = malloc(3 * (size_t)P * sizeof(uint32_t));
+    for (int i = 0; i < 3 * P; ++i) positions[i] = (i % 5) * 0.25, triangles[i] = (uint32_t)(i % P);
+    quad_scene(&big, 8, 8);
+    big.positions = positions, big.n_positions = P, big.triangles = triangles, big.n_triangles = P;
+    triangles[3 * 150000 + 1] = P + 5, triangles[3 * 90000 + 2] = P + 1; /* in two chunks: the first named */
+    s.objects = &big, s.n_objects = 1;
+    for (int threads = 0; threads <= 3; ++threads) {
+        s.threads = threads;
+        CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID &&
+              strcmp(err.message, "objects[0].triangles[90000]: index 200001 out of range (200000 positions)") == 0);
+    }
+    positions[3 * P - 1] = INFINITY; /* the last value of the last chunk */
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID &&
+          strcmp(err.message, "objects[0].positions: values must be finite") == 0);
+    free(many), free(nan_at_120), free(positions), free(triangles);
+}
+
 /* A workspace lends the same arrays to render after render: a big scene, then a small
  * one, then the big one again give exactly the images they give without it. */
 static void test_workspace_reuse_changes_nothing(void) {
@@ -336,6 +377,7 @@ int main(void) {
     test_struct_sizes();
     test_quad_covers_every_pixel_once();
     test_bad_input_is_reported_not_fatal();
+    test_a_big_scene_reports_its_first_fault();
     test_workspace_reuse_changes_nothing();
     test_simd_paths_agree();
     test_rows_are_given_in_order();

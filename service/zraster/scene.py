@@ -70,6 +70,9 @@ class Material(Record):
         self._init(locals())
 
 
+_DEFAULT_MATERIAL = Material()
+
+
 class Object(Record):
     """A mesh in the world: float64 (N, 3) positions, optional normals, uint32 (M, 3)
     triangles, the row-major 4x4 model matrix and the material. convex: a primitive,
@@ -451,6 +454,7 @@ class _Reader:
         return None
 
     BINARY_DTYPES = {False: ("float32", "float64"), True: ("uint32",)}
+    LITTLE_ENDIAN = {name: np.dtype(name).newbyteorder("<") for name in ("float32", "float64", "uint32")}
 
     def binary(self, value: Mapping, path: str, *, indices: bool) -> np.ndarray:
         """{"dtype", "shape": [N, 3], "base64"}: little-endian bytes, no JSON number parsing."""
@@ -469,7 +473,7 @@ class _Reader:
             raw = _strict_b64decode(d["base64"])
         except ValueError:  # binascii.Error is one
             raise SceneError(f"{path}.base64: not valid base64") from None
-        item = np.dtype(dtype).newbyteorder("<")
+        item = self.LITTLE_ENDIAN[dtype]
         if len(raw) != shape[0] * 3 * item.itemsize:
             raise SceneError(f"{path}.base64: {len(raw)} bytes, but {shape[0]} x 3 {dtype} need "
                              f"{shape[0] * 3 * item.itemsize}")
@@ -501,9 +505,8 @@ class _Reader:
                 raise SceneError(f"{path}: must hold integer indices below 2^32 only, got {self.describe_dtype(arr)}")
             raise SceneError(f"{path}: must hold numbers only, got {self.describe_dtype(arr)}")
         if not indices:
-            bad = ~np.isfinite(arr)
-            if bad.any():
-                raise SceneError(f"{path}[{int(np.argwhere(bad)[0][0])}]: NaN or infinity is not allowed")
+            if not np.isfinite(arr).all():
+                raise SceneError(f"{path}[{int(np.argwhere(~np.isfinite(arr))[0][0])}]: NaN or infinity is not allowed")
             return np.ascontiguousarray(arr, dtype=np.float64)
         return arr
 
@@ -706,13 +709,15 @@ class _Reader:
             if len(d) > 1:
                 raise SceneError(f"{path}: matrix cannot be combined with translate, rotate_deg or scale")
             return self.matrix(d["matrix"], f"{path}.matrix")
-        t = self.vec3(d.get("translate", [0, 0, 0]), f"{path}.translate")
-        rx, ry, rz = (math.radians(a) for a in self.vec3(d.get("rotate_deg", [0, 0, 0]), f"{path}.rotate_deg"))
-        scale = d.get("scale", 1)
+        # An absent part is its default, which needs no checking.
+        t = self.vec3(d["translate"], f"{path}.translate") if "translate" in d else (0.0, 0.0, 0.0)
+        angles = (tuple(math.radians(a) for a in self.vec3(d["rotate_deg"], f"{path}.rotate_deg"))
+                  if "rotate_deg" in d else (0.0, 0.0, 0.0))
+        scale = d.get("scale", 1.0)
         s = self.vec3(scale, f"{path}.scale") if isinstance(scale, (list, tuple)) else (self.number(scale, f"{path}.scale"),) * 3
         if 0 in s:
             raise SceneError(f"{path}.scale: must not be zero")
-        return compose_trs(t, (rx, ry, rz), s)
+        return compose_trs(t, angles, s)
 
     def matrix(self, value: Any, path: str) -> np.ndarray:
         rows = value.tolist() if isinstance(value, np.ndarray) else value
@@ -734,10 +739,10 @@ class _Reader:
 
     def material(self, value: Any, path: str) -> Material:
         d = self.fields(value, path, ("color", "ka", "kd", "ks", "ns"))
-        base = Material()
+        base = _DEFAULT_MATERIAL
         return Material(
-            color=self.rgb(d.get("color", base.color), f"{path}.color", scalar=False),
-            **{k: self.number(d.get(k, getattr(base, k)), (path, k), minimum=0)
+            color=self.rgb(d["color"], f"{path}.color", scalar=False) if "color" in d else base.color,
+            **{k: self.number(d[k], (path, k), minimum=0) if k in d else getattr(base, k)
                for k in ("ka", "kd", "ks", "ns")},
         )
 

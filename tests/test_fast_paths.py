@@ -455,6 +455,15 @@ def test_an_image_written_rows_at_a_time_is_the_same_file(fmt):
         zraster.encode(image, "png")
 
 
+def test_a_writer_given_no_rows_says_nothing(capfd):
+    # A render that fails before its first rows (a timeout, a core-only scene error) must not
+    # make libpng print "No IDATs written into file" into the service's log.
+    for fmt in ("png", "tiff"):
+        with zraster.image.ImageWriter(fmt, 8, 4):
+            pass
+    assert capfd.readouterr().err == ""
+
+
 def test_an_image_writer_refuses_rows_that_do_not_fit():
     with zraster.image.ImageWriter("png", 8, 4) as out:
         with pytest.raises(ValueError, match=r"png: needs an \(H, 8, 3\) uint8 array, got uint8 of shape \(2, 9, 3\)"):

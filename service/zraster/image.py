@@ -67,9 +67,12 @@ class ImageWriter:
         self._tmp = tempfile.TemporaryDirectory(prefix="zraster-")
         self._path = os.path.join(self._tmp.name, f"image.{fmt}")
         self._out = oiio.ImageOutput.create(self._path)
-        if self._out is None or not self._out.open(self._path, spec):
+        if self._out is None:
             self._tmp.cleanup()
             raise RuntimeError(f"OpenImageIO cannot write {fmt}: {oiio.geterror()}")
+        # Opened at the first rows: a writer given none (its render failed first) then leaves
+        # no file to close, and libpng no "No IDATs written" on stderr.
+        self._spec, self._opened = spec, False
 
     def write(self, rows: np.ndarray) -> None:
         """The next rows: an (n, W, 3) array, or (n, W) for a gray image."""
@@ -81,6 +84,10 @@ class ImageWriter:
         if self._rows + len(rows) > self._height:
             raise ValueError(f"{self._fmt}: {self._rows + len(rows)} rows written to an image of {self._height}")
         pixels = np.ascontiguousarray(rows[..., None] if self._gray else rows)  # (n, W, channels)
+        if not self._opened:
+            if not self._out.open(self._path, self._spec):
+                raise RuntimeError(f"OpenImageIO cannot write {self._fmt}: {self._out.geterror()}")
+            self._opened = True
         if not self._out.write_scanlines(self._rows, self._rows + len(rows), 0, pixels):
             raise RuntimeError(f"OpenImageIO failed to write {self._fmt}: {self._out.geterror()}")
         self._rows += len(rows)
@@ -99,8 +106,9 @@ class ImageWriter:
         return self
 
     def __exit__(self, *exc) -> None:
-        if self._out is not None:
+        if self._out is not None and self._opened:
             self._out.close()
+        self._out = None
         self._tmp.cleanup()
 
 

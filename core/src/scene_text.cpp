@@ -23,6 +23,11 @@ namespace {
 bool is_space(char c) { return c == ' ' || c == '\t' || c == '\n' || c == '\r'; }
 bool is_digit(char c) { return c >= '0' && c <= '9'; }
 
+const char *skip_space(const char *p, const char *end) {
+    while (p < end && is_space(*p)) ++p;
+    return p;
+}
+
 // One array's rows into the value slots; false (nothing kept) when it is not exactly
 // [[n, n, n], ...] of numbers that Python's json gives as int64 or double.
 class RowsParser {
@@ -47,7 +52,7 @@ class RowsParser {
 
   private:
     bool take(char c) {
-        while (p_ < end_ && is_space(*p_)) ++p_;
+        p_ = skip_space(p_, end_);
         if (p_ == end_ || *p_ != c) return false;
         ++p_;
         return true;
@@ -55,7 +60,7 @@ class RowsParser {
 
     // -?(0|[1-9][0-9]*)(\.[0-9]+)?([eE][+-]?[0-9]+)?
     bool number() {
-        while (p_ < end_ && is_space(*p_)) ++p_;
+        p_ = skip_space(p_, end_);
         const char *start = p_, *q = p_;
         if (q < end_ && *q == '-') ++q;
         if (q == end_ || !is_digit(*q)) return false;
@@ -137,11 +142,6 @@ const char *skip_string(const char *p, const char *end) {
     return quote ? quote + 1 : end;
 }
 
-const char *skip_space(const char *p, const char *end) {
-    while (p < end && is_space(*p)) ++p;
-    return p;
-}
-
 // Where each of `parts` near-equal parts of the text begins, moved past the string it
 // falls in, if any: a scan started there is in the state a scan from the start would
 // be in, but for the array it may be inside, which holds no "[[" for the scan to find.
@@ -179,8 +179,7 @@ void find_rows(const char *text, const char *from, const char *until, const char
             ++p;
             continue;
         }
-        const char *q = p + 1;  // only [[ opens a candidate: an array of arrays
-        while (q < end && is_space(*q)) ++q;
+        const char *q = skip_space(p + 1, end);  // only [[ opens a candidate: an array of arrays
         if (q == end || *q != '[') {
             ++p;
             continue;

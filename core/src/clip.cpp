@@ -281,6 +281,8 @@ void cull_and_clip(Frame &f) {
             for (uint64_t t = share.begin; t < share.end; ++t) {
                 if (t % 65536 == 0) check_cancel(f.scene);
                 const Placed &at = objects(t);
+                if (t + kAhead < at.first_triangle + f.scene.objects[at.object].n_triangles)
+                    prefetch_corners(f, source_triangle(f, at, t + kAhead), at.first_vertex, false);
                 const uint8_t k = classify(f, at, t, count);
                 f.kind[t] = k;
                 if (k == kDrop) continue;

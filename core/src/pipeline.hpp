@@ -238,6 +238,20 @@ struct Frame : Arrays {
     explicit Frame(const zr_scene &s) : scene(s) {}
 };
 
+// The hardware prefetcher follows addresses, not indices: loops that reach triangles and
+// vertices through an index list (a mesh's, a band's bin, the owner buffer) ask for what
+// an index names kAhead items ahead, and for the vertices of a triangle so named, read
+// from the triangle once it has come, kAheadCorners items ahead. Waiting on memory was
+// a third of a 1M-triangle frame.
+constexpr uint64_t kAhead = 16, kAheadCorners = 8;
+
+inline void prefetch_corners(const Frame &f, const uint32_t v[3], uint32_t base, bool shading) {
+    for (int i = 0; i < 3; ++i) {
+        const Vertex &c = f.vertices[base + v[i]];
+        __builtin_prefetch(shading ? static_cast<const void *>(&c.cz) : &c);  // the line the stage reads
+    }
+}
+
 // ---- stages, in pipeline order -------------------------------------------
 void check_scene(const zr_scene &s);               // render.cpp
 // Every object's vertices to world and clip space; objects whose bounds miss the

@@ -181,6 +181,8 @@ void raster_band(const Frame &f, Band &b, bool keep_depth) {
     const size_t band = size_t(b.row0 / f.band_rows);
     for (uint64_t i = f.bin_start[band]; i < f.bin_start[band + 1]; ++i) {
         if (i % 4096 == 4095) check_cancel(f.scene);
+        if (i + kAhead < f.bin_start[band + 1]) __builtin_prefetch(&f.triangles[f.bin[i + kAhead]]);
+        if (i + kAheadCorners < f.bin_start[band + 1]) prefetch_corners(f, f.triangles[f.bin[i + kAheadCorners]].v, 0, false);
         const uint32_t t = f.bin[i];
         const Triangle &tri = f.triangles[t];
         raster_rows(f, b, t, std::max<int64_t>(tri.r0, first), std::min<int64_t>(tri.r1, last));

@@ -322,6 +322,9 @@ void shade_row(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 
     uint32_t object = kNoTriangle;
     for (int64_t k = 0; k < f.sw; ++k) {
         uint32_t t = owner[k];
+        const int64_t ahead_t = k + int64_t(kAhead), ahead_v = k + int64_t(kAheadCorners);
+        if (ahead_t < f.sw && owner[ahead_t] != kNoTriangle) __builtin_prefetch(&f.triangles[owner[ahead_t]]);
+        if (ahead_v < f.sw && owner[ahead_v] != kNoTriangle) prefetch_corners(f, f.triangles[owner[ahead_v]].v, 0, true);
         if (t == kNoTriangle) {
             row[k] = f.background;
             continue;

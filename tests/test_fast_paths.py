@@ -42,7 +42,7 @@ def available_paths() -> list[str]:
 PATHS = available_paths()
 
 
-def lit_mesh(seed: int, specular: str, projection: str, samples: int) -> dict:
+def lit_mesh(seed: int, specular: str, projection: str, samples: int, shading: str = "phong") -> dict:
     rng = np.random.default_rng(seed)
     positions = rng.uniform(-1, 1, (40, 3))
     normals = rng.normal(size=(40, 3))
@@ -58,15 +58,16 @@ def lit_mesh(seed: int, specular: str, projection: str, samples: int) -> dict:
             "camera": {"projection": projection, "eye": [0.3, 0.2, 3], "ortho_height": 3},
             "objects": [{"mesh": {"positions": positions, "normals": normals, "triangles": triangles},
                          "material": material}],
-            "render": {"cull": "none", "specular": specular, "samples": samples}}
+            "render": {"cull": "none", "specular": specular, "samples": samples, "shading": shading}}
 
 
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow],
           derandomize=os.environ.get("ZRASTER_STRESS_RANDOM") is None)
 @given(st.integers(0, 2**32 - 1), st.sampled_from(["blinn", "phong"]), st.sampled_from(["perspective", "orthographic"]),
-       st.sampled_from([1, 4]))
-def test_every_simd_path_gives_the_same_bits(seed, specular, projection, samples):
-    doc = lit_mesh(seed, specular, projection, samples)
+       st.sampled_from([1, 4]), st.sampled_from(["phong", "gouraud", "flat"]))
+def test_every_simd_path_gives_the_same_bits(seed, specular, projection, samples, shading):
+    # Phong samples, Gouraud vertices and flat faces are all lit in the SIMD lanes.
+    doc = lit_mesh(seed, specular, projection, samples, shading)
     base = zraster.render_result(doc, linear=True, simd="baseline")
     assert base.stats.specular_evaluations <= base.stats.lighting_evaluations * base.stats.lights_expanded
     for simd in PATHS:

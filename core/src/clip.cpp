@@ -179,18 +179,23 @@ int clip_triangle(Frame &f, const Placed &at, uint64_t t, uint8_t kind) {
     return poly.n - 2;
 }
 
-// Flat shading: the face's own normal, lit once at its centroid.
-dvec3 flat_color(const Frame &f, const Placed &at, uint64_t t, bool back, LightingCount &count) {
+// Flat shading lights a face once, at its centroid with its own normal (flipped on a back
+// face): that point, and the normal before normalizing (the lighting lanes normalize it).
+struct FacePoint {
+    dvec3 centroid, normal;
+};
+
+FacePoint flat_point(const Frame &f, const Placed &at, uint64_t t, bool back) {
     const zr_object &o = f.scene.objects[at.object];
     const uint32_t *tri = source_triangle(f, at, t);
     const double *p = o.positions;
     dvec3 p0(p[3 * tri[0]], p[3 * tri[0] + 1], p[3 * tri[0] + 2]);
     dvec3 p1(p[3 * tri[1]], p[3 * tri[1] + 1], p[3 * tri[1] + 2]);
     dvec3 p2(p[3 * tri[2]], p[3 * tri[2] + 1], p[3 * tri[2] + 2]);
-    dvec3 n = safe_normalize(at.normal_to_world * glm::cross(p1 - p0, p2 - p0));
+    dvec3 n = at.normal_to_world * glm::cross(p1 - p0, p2 - p0);
     dvec3 centroid = (f.vertices[at.first_vertex + tri[0]].world + f.vertices[at.first_vertex + tri[1]].world +
                       f.vertices[at.first_vertex + tri[2]].world) / 3.0;
-    return illuminate(f, o.material, centroid, back ? -n : n, count);
+    return {centroid, back ? -n : n};
 }
 
 // Gouraud lights each vertex once per side some drawn face needs.
@@ -201,13 +206,14 @@ void light_vertices(Frame &f, const std::vector<uint8_t> &sides) {
         LightingCount local;
         if (begin == end) return;
         PlacedCursor<uint32_t> objects(f.placed, &Placed::first_vertex, begin);
+        LightQueue lit(f, local, true);
         for (size_t i = begin; i < end; ++i) {
             const zr_material &m = f.scene.objects[objects(i).object].material;
             const Vertex &v = f.vertices[i];
             for (int s = 0; s < 2; ++s)
-                if (sides[i] & (1u << s))
-                    f.vertex_color[i].side[s] = illuminate(f, m, v.world, s ? -v.normal : v.normal, local);
+                if (sides[i] & (1u << s)) lit.add(m, v.world, s ? -v.normal : v.normal, &f.vertex_color[i].side[s]);
         }
+        lit.flush();
         __atomic_fetch_add(&evaluations, local.evaluations, __ATOMIC_RELAXED);
         __atomic_fetch_add(&specular, local.specular, __ATOMIC_RELAXED);
     });
@@ -277,6 +283,7 @@ void cull_and_clip(Frame &f) {
             Share &share = f.shares[c];
             Counts &count = counts[c];
             if (share.begin == share.end) continue;
+            LightQueue faces(f, count.lighting, false);
             auto objects = objects_from(f, share.begin);
             for (uint64_t t = share.begin; t < share.end; ++t) {
                 if (t % 65536 == 0) check_cancel(f.scene);
@@ -290,7 +297,10 @@ void cull_and_clip(Frame &f) {
                 const uint32_t *tri = source_triangle(f, at, t);
                 if (gouraud) {
                     uint8_t bit = uint8_t((k & kBack) ? 2 : 1);
-                    for (int i = 0; i < 3; ++i) __atomic_fetch_or(&sides[at.first_vertex + tri[i]], bit, __ATOMIC_RELAXED);
+                    for (int i = 0; i < 3; ++i) {  // most are set already: read first, write once
+                        uint8_t &side = sides[at.first_vertex + tri[i]];
+                        if (!(__atomic_load_n(&side, __ATOMIC_RELAXED) & bit)) __atomic_fetch_or(&side, bit, __ATOMIC_RELAXED);
+                    }
                 }
                 if (!(k & kKeep)) continue;
                 Triangle &out = f.triangles[t];
@@ -300,8 +310,12 @@ void cull_and_clip(Frame &f) {
                 out.culled = k & kCulled;
                 count.drawn++;
                 f.band_span[t] = setup_triangle(f, out) ? count_bands(f, out, share) : kNoBands;
-                if (flat) f.flat_color[t] = flat_color(f, at, t, k & kBack, count.lighting);
+                if (flat) {
+                    const FacePoint p = flat_point(f, at, t, k & kBack);
+                    faces.add(f.scene.objects[at.object].material, p.centroid, p.normal, &f.flat_color[t]);
+                }
             }
+            faces.flush();
         }
     });
     if (gouraud) light_vertices(f, sides);
@@ -323,7 +337,12 @@ void cull_and_clip(Frame &f) {
             if (first + uint64_t(n) >= kNoTriangle) throw Invalid("objects: too many triangles after clipping");
             f.triangles[t].v[0] = uint32_t(first), f.triangles[t].v[1] = uint32_t(n);
             counts[c].drawn += uint64_t(n);
-            dvec3 color = n > 0 && flat ? flat_color(f, at, t, f.kind[t] & kBack, counts[c].lighting) : dvec3(0);
+            dvec3 color(0);
+            if (n > 0 && flat) {
+                const FacePoint p = flat_point(f, at, t, f.kind[t] & kBack);
+                color = illuminate(f, f.scene.objects[at.object].material, p.centroid, safe_normalize(p.normal),
+                                   counts[c].lighting);
+            }
             for (uint64_t i = first; i < first + uint64_t(n); ++i) {
                 if (flat) f.flat_color.push_back(color);
                 f.band_span.push_back(setup_triangle(f, f.triangles[i]) ? count_bands(f, f.triangles[i], f.shares[c])

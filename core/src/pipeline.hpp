@@ -8,6 +8,7 @@
 #include <glm/glm.hpp>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <stdexcept>
 #include <string>
@@ -53,7 +54,12 @@ enum : unsigned {
 constexpr unsigned kFrustum = kNear | kFar | kLeft | kRight | kBottom | kTop;
 
 // Zero stays zero (a zero normal gets ambient light only); huge vectors do not overflow.
-dvec3 safe_normalize(dvec3 v);
+dvec3 safe_normalize_scaled(dvec3 v);  // transform.cpp: the lengths whose square is out of range
+inline dvec3 safe_normalize(dvec3 v) {
+    double length2 = glm::dot(v, v);
+    if (length2 > 1e-280 && length2 < 1e280) return v * (1.0 / std::sqrt(length2));  // the usual case
+    return safe_normalize_scaled(v);
+}
 
 // ---- transform.cpp -------------------------------------------------------
 struct Camera {
@@ -272,5 +278,26 @@ void clear_band(const Frame &f, const Band &b, const zr_target &target);    // s
 
 // Lighting helpers the clipper and the shader share.
 dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 position, dvec3 normal, LightingCount &count);
+
+// Points lit together in SIMD lanes, each into its own *to, with the same bits as
+// illuminate(f, m, position, unit_normals ? normal : safe_normalize(normal)); lit when the
+// batch is full, the material changes, or flush() is called (before the results are read).
+constexpr int kLightBatch = 64;
+class LightQueue {
+  public:
+    LightQueue(const Frame &f, LightingCount &count, bool unit_normals)
+        : f_(f), count_(count), unit_normals_(unit_normals) {}
+    void add(const zr_material &m, dvec3 position, dvec3 normal, dvec3 *to);
+    void flush();
+
+  private:
+    const Frame &f_;
+    LightingCount &count_;
+    const bool unit_normals_;
+    const zr_material *material_ = nullptr;
+    int n_ = 0;
+    dvec3 position_[kLightBatch], normal_[kLightBatch];
+    dvec3 *out_[kLightBatch];
+};
 
 }  // namespace zr

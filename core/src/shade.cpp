@@ -155,12 +155,14 @@ namespace {
 
 #define ZR_INLINE inline __attribute__((always_inline))
 
-constexpr int kLanes = 64;  // samples lit together: the lighting loops run across them
+constexpr int kLanes = kLightBatch;  // points lit together: the lighting loops run across them
 
-// Phong-shaded samples of one object, as structure of arrays so that the lighting
-// loops compile to vector instructions; lane i ends up as intensity (r, g, b)[i].
+// Points of one object (Phong samples, Gouraud vertices, flat faces), as structure of
+// arrays so that the lighting loops compile to vector instructions; lane i ends up as
+// intensity (r, g, b)[i].
 struct Lanes {
     int n = 0;
+    bool unit_normals = false;  // normalized already: normalizing again could move a bit
     int32_t k[kLanes];  // the sample's column
     double px[kLanes], py[kLanes], pz[kLanes];  // world position
     double nx[kLanes], ny[kLanes], nz[kLanes];  // interpolated normal, flipped on a back face
@@ -211,7 +213,7 @@ ZR_INLINE void light_lanes_body(const Frame &f, const zr_material &m, Lanes &s, 
     const double C[3] = {m.color[0], m.color[1], m.color[2]};
     const double kdC[3] = {m.kd * C[0], m.kd * C[1], m.kd * C[2]};
     double vx[kLanes], vy[kLanes], vz[kLanes], lx[kLanes], ly[kLanes], lz[kLanes], ndl[kLanes], x[kLanes];
-    normalize_lanes(n, s.nx, s.ny, s.nz);
+    if (!s.unit_normals) normalize_lanes(n, s.nx, s.ny, s.nz);
     if (f.camera.ortho) {
         for (int i = 0; i < n; ++i) vx[i] = f.camera.to_eye.x, vy[i] = f.camera.to_eye.y, vz[i] = f.camera.to_eye.z;
     } else {
@@ -291,6 +293,37 @@ void light_lanes(const Frame &f, const zr_material &m, Lanes &s, LightingCount &
 #endif
     light_lanes_baseline(f, m, s, count);
 }
+
+void illuminate_batch(const Frame &f, const zr_material &m, int n, const dvec3 *P, const dvec3 *N, bool unit_normals,
+                      dvec3 *I, LightingCount &count) {
+    Lanes s;
+    s.n = n;
+    s.unit_normals = unit_normals;
+    for (int i = 0; i < n; ++i) {
+        s.px[i] = P[i].x, s.py[i] = P[i].y, s.pz[i] = P[i].z;
+        s.nx[i] = N[i].x, s.ny[i] = N[i].y, s.nz[i] = N[i].z;
+    }
+    light_lanes(f, m, s, count);
+    for (int i = 0; i < n; ++i) I[i] = dvec3(s.r[i], s.g[i], s.b[i]);
+}
+
+}  // namespace
+
+void LightQueue::add(const zr_material &m, dvec3 position, dvec3 normal, dvec3 *to) {
+    if (n_ == kLightBatch || (n_ > 0 && &m != material_)) flush();
+    material_ = &m;
+    position_[n_] = position, normal_[n_] = normal, out_[n_++] = to;
+}
+
+void LightQueue::flush() {
+    if (n_ == 0) return;
+    dvec3 lit[kLightBatch];
+    illuminate_batch(f_, *material_, n_, position_, normal_, unit_normals_, lit, count_);
+    for (int i = 0; i < n_; ++i) *out_[i] = lit[i];
+    n_ = 0;
+}
+
+namespace {
 
 // The world position and the normal of triangle t at sample (k, r), into lane s.n.
 void gather_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, Lanes &s) {

@@ -16,9 +16,7 @@
 
 namespace zr {
 
-dvec3 safe_normalize(dvec3 v) {
-    double length2 = glm::dot(v, v);
-    if (length2 > 1e-280 && length2 < 1e280) return v * (1.0 / std::sqrt(length2));  // the usual case
+dvec3 safe_normalize_scaled(dvec3 v) {
     double m = std::max({std::fabs(v.x), std::fabs(v.y), std::fabs(v.z)});
     if (!(m > 0) || !std::isfinite(m)) return dvec3(0);
     v /= m;  // scale first so the length neither overflows nor underflows

@@ -133,7 +133,7 @@ typedef struct zr_scene {
     const zr_light *lights;
     uint64_t n_lights;
     const zr_object *objects;
-    uint64_t n_objects;
+    uint64_t n_objects; /* below 2^30; their positions, and their triangles, below 2^31 in all */
     int32_t cull;       /* zr_cull */
     int32_t shading;    /* zr_shading */
     int32_t specular;   /* zr_specular */

@@ -172,8 +172,8 @@ int clip_triangle(Frame &f, const Placed &at, uint64_t t, uint8_t kind) {
         Triangle out{};
         out.v[0] = poly.c[0].index, out.v[1] = poly.c[k].index, out.v[2] = poly.c[k + 1].index;
         out.object = at.object;
-        out.back = kind & kBack;
-        out.culled = kind & kCulled;
+        out.back = (kind & kBack) != 0;
+        out.culled = (kind & kCulled) != 0;
         f.triangles.push_back(out);
     }
     return poly.n - 2;
@@ -306,8 +306,8 @@ void cull_and_clip(Frame &f) {
                 Triangle &out = f.triangles[t];
                 for (int i = 0; i < 3; ++i) out.v[i] = at.first_vertex + tri[i];
                 out.object = at.object;
-                out.back = k & kBack;
-                out.culled = k & kCulled;
+                out.back = (k & kBack) != 0;
+                out.culled = (k & kCulled) != 0;
                 count.drawn++;
                 f.band_span[t] = setup_triangle(f, out) ? count_bands(f, out, share) : kNoBands;
                 if (flat) {

@@ -110,20 +110,24 @@ struct VertexColor {
     dvec3 side[2];
 };
 
+// Half a cache line: the cull pass writes one per drawn face, raster and shading read them.
 struct Triangle {
-    uint32_t v[3];   // counter-clockwise in window space (y down) after setup
-    uint32_t object;
-    bool back;       // a drawn back face: lit with its normal flipped
-    bool culled;     // debug_faces: a face the cull mode would have removed
+    uint32_t v[3];        // counter-clockwise in window space (y down) after setup
+    uint32_t object : 30; // check_scene keeps objects below 2^30
+    uint32_t back : 1;    // a drawn back face: lit with its normal flipped
+    uint32_t culled : 1;  // debug_faces: a face the cull mode would have removed
     // Set by setup_triangle: the samples the bounding box covers (k: columns,
     // r: rows; empty when k0 > k1).
     int32_t k0, k1, r0, r1;
-    // The depth plane through the unsnapped vertices, q = q0 + dq_dx (x - x0) + dq_dy (y - y0)
-    // in px with (x0, y0) = vertex v[0]'s (x, y): snapping moves coverage by 1/512 px at
-    // most, but never the depth of a surface.
+};
+static_assert(sizeof(Triangle) == 32, "half a cache line");
+
+// The depth plane through a triangle's unsnapped vertices, q = q0 + dq_dx (x - x0) +
+// dq_dy (y - y0) in px with (x0, y0) = vertex v[0]'s (x, y): snapping moves coverage by
+// 1/512 px at most, but never the depth of a surface. Made where the triangle is drawn.
+struct DepthPlane {
     double q0, dq_dx, dq_dy;
 };
-static_assert(sizeof(Triangle) == 64, "one cache line");
 
 // A fixed share of the placed objects' triangles, culled and binned by one worker at a
 // time: per band, how many triangles it adds to the band's list.
@@ -267,7 +271,7 @@ void transform_objects(Frame &f);                  // transform.cpp
 void cull_and_clip(Frame &f);                      // clip.cpp
 bool project_vertex(const Frame &f, Vertex &v);    // clip.cpp
 unsigned outcode(const dvec4 &c, double guard);    // clip.cpp
-bool setup_triangle(const Frame &f, Triangle &tri);  // raster.cpp: orientation, bounds, depth plane
+bool setup_triangle(const Frame &f, Triangle &tri);  // raster.cpp: orientation and bounds
 // The bands a set-up triangle covers, counted in its share; its band_span.
 uint32_t count_bands(const Frame &f, const Triangle &tri, Share &share);  // raster.cpp
 void bin_triangles(Frame &f);                      // raster.cpp: the bands' lists from the shares

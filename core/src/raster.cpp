@@ -35,25 +35,21 @@ Edge make_edge(const Vertex &a, const Vertex &b, int64_t step, int64_t offset) {
     return e;
 }
 
-// Rows [r_lo, r_hi] of triangle t into the band's buffers (band-relative rows).
 // The plane A x + B y + C q + D = 0 through the three unsnapped vertices, as q(x, y).
-void depth_plane(Triangle &tri, const Vertex &a, const Vertex &b, const Vertex &c) {
+DepthPlane depth_plane(const Vertex &a, const Vertex &b, const Vertex &c) {
     double ux = b.x - a.x, uy = b.y - a.y, vx = c.x - a.x, vy = c.y - a.y;
     double uq = b.depth - a.depth, vq = c.depth - a.depth;
     double C = ux * vy - uy * vx;
-    tri.q0 = a.depth;
-    if (C != 0 && std::isfinite(C)) {
-        tri.dq_dx = (uq * vy - uy * vq) / C;  // -A/C
-        tri.dq_dy = (ux * vq - uq * vx) / C;  // -B/C
-    } else {  // unsnapped it is a line: one depth for the few samples snapping gave it
-        tri.q0 = (a.depth + b.depth + c.depth) / 3;
-        tri.dq_dx = tri.dq_dy = 0;
-    }
+    if (C != 0 && std::isfinite(C)) return {a.depth, (uq * vy - uy * vq) / C, (ux * vq - uq * vx) / C};  // -A/C, -B/C
+    // Unsnapped it is a line: one depth for the few samples snapping gave it.
+    return {(a.depth + b.depth + c.depth) / 3, 0, 0};
 }
 
+// Rows [r_lo, r_hi] of triangle t into the band's buffers (band-relative rows).
 void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi) {
     const Triangle &tri = f.triangles[t];
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
+    const DepthPlane q = depth_plane(*v[0], *v[1], *v[2]);
     const int64_t step = f.step, offset = step / 2;
     const int64_t k0 = tri.k0, k1 = tri.k1, band_r0 = int64_t(b.row0) * f.n;
 
@@ -61,9 +57,9 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
     const Edge e[3] = {make_edge(*v[1], *v[2], step, offset), make_edge(*v[2], *v[0], step, offset),
                        make_edge(*v[0], *v[1], step, offset)};
     // The depth plane per sample step: -A/C and -B/C, and its value at a sample.
-    const double pitch = 1.0 / f.n, dq_dx = tri.dq_dx * pitch, dq_dy = tri.dq_dy * pitch;
+    const double pitch = 1.0 / f.n, dq_dx = q.dq_dx * pitch, dq_dy = q.dq_dy * pitch;
     auto plane = [&](int64_t k, int64_t r) {
-        return tri.q0 + tri.dq_dx * ((double(k) + 0.5) * pitch - v[0]->x) + tri.dq_dy * ((double(r) + 0.5) * pitch - v[0]->y);
+        return q.q0 + q.dq_dx * ((double(k) + 0.5) * pitch - v[0]->x) + q.dq_dy * ((double(r) + 0.5) * pitch - v[0]->y);
     };
     const bool incremental = f.scene.depth_mode == ZR_DEPTH_INCREMENTAL;
     const bool keep_depth = !b.depth.empty();
@@ -135,7 +131,6 @@ bool setup_triangle(const Frame &f, Triangle &tri) {
     int64_t r1 = std::min<int64_t>(f.sh - 1, floor_shift(hi_y - offset, shift));
     if (k0 > k1 || r0 > r1) return false;
     tri.k0 = int32_t(k0), tri.k1 = int32_t(k1), tri.r0 = int32_t(r0), tri.r1 = int32_t(r1);
-    depth_plane(tri, *v[0], *v[1], *v[2]);
     return true;
 }
 

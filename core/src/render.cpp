@@ -296,6 +296,7 @@ void check_scene(const zr_scene &s) {
     check_camera(s.camera);
     require(s.n_lights == 0 || s.lights, "lights: NULL");
     require(s.n_objects == 0 || s.objects, "objects: NULL");
+    require(s.n_objects < (uint64_t(1) << 30), "objects: more than 2^30");
     for (uint64_t i = 0; i < s.n_lights; ++i) check_light(s.lights[i], i);
     uint64_t positions = 0, triangles = 0;
     for (uint64_t i = 0; i < s.n_objects; ++i) {

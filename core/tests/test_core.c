@@ -113,6 +113,9 @@ static void test_bad_input_is_reported_not_fatal(void) {
     s = quad_scene(&object, 8, 8);
     s.camera.eye[2] = 0; /* eye = target */
     CHECK(zr_render(&s, &target, NULL, NULL) == ZR_INVALID);
+    s = quad_scene(&object, 8, 8);
+    s.n_objects = (uint64_t)1 << 30; /* refused before any object past the first is read */
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID && strstr(err.message, "objects: more than 2^30") != NULL);
 }
 
 /* A big scene is checked on every worker, object by object or a lone object in chunks;

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import socket
 import subprocess
 import sys
@@ -242,6 +243,45 @@ def test_many_renders_leave_the_server_rss_where_it_was():
         proc.wait(10)
     print(f"\nRSS {before:.1f} MiB after 100 renders, {after:.1f} MiB after 1500")
     assert after <= before * 1.05
+
+
+def minor_faults(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[7])
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists() or platform.libc_ver()[0] != "glibc",
+                    reason="needs /proc and glibc's allocator")
+def test_a_big_body_lands_on_memory_the_last_request_freed():
+    # 10 MB of base64 mesh. With glibc's defaults every request faulted in ~5000 fresh pages
+    # for its body, text and arrays; the service keeps freed memory for the next request.
+    n = 400
+    xs = np.linspace(-1, 1, n + 1)
+    X, Y = np.meshgrid(xs, xs)
+    positions = np.c_[X.ravel(), Y.ravel(), 0.1 * np.sin(3 * X.ravel())]
+    a = (np.arange(n)[None, :] + (n + 1) * np.arange(n)[:, None]).ravel()
+    triangles = np.concatenate([np.c_[a, a + 1, a + n + 2], np.c_[a, a + n + 2, a + n + 1]]).astype(np.uint32)
+
+    def b64(x):
+        import base64
+        return {"dtype": x.dtype.name, "shape": list(x.shape), "base64": base64.b64encode(x.tobytes()).decode()}
+
+    body = json.dumps({"width": 160, "height": 120, "camera": {"eye": [0, -2, 2]},
+                       "objects": [{"mesh": {"positions": b64(positions), "triangles": b64(triangles)}}]}).encode()
+    assert len(body) > 10_000_000
+    proc, url = start_server("--render-threads", "1", "--max-triangles", "400000")
+    try:
+        with httpx.Client(timeout=60) as c:
+            post = lambda: c.post(url + "/render", content=body, headers={"content-type": "application/json"})
+            assert post().status_code == 200 and post().status_code == 200
+            before = minor_faults(proc.pid)
+            for _ in range(3):
+                assert post().status_code == 200
+            per_request = (minor_faults(proc.pid) - before) / 3
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    print(f"\n{per_request:.0f} page faults per request of {len(body) / 1e6:.1f} MB")
+    assert per_request < 500
 
 
 def test_schemathesis_finds_no_server_error_and_no_schema_violation(server, tmp_path):

@@ -347,8 +347,9 @@ void flush_lanes(const Frame &f, uint32_t object, Lanes &s, dvec3 *row, Lighting
     s.n = 0;
 }
 
-// One row of samples into `row`: the background where no triangle is, else its
-// shading; Phong samples are lit in lanes, one object at a time.
+// One row of samples into `row`: its shading where a triangle is, else the background
+// (left unwritten with one sample per pixel: store_row writes its code itself); Phong
+// samples are lit in lanes, one object at a time.
 void shade_row(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 *row) {
     const bool lanes = f.scene.shading == ZR_SHADE_PHONG && !f.scene.debug_faces;
     Lanes s;
@@ -359,7 +360,7 @@ void shade_row(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 
         if (ahead_t < f.sw && owner[ahead_t] != kNoTriangle) __builtin_prefetch(&f.triangles[owner[ahead_t]]);
         if (ahead_v < f.sw && owner[ahead_v] != kNoTriangle) prefetch_corners(f, f.triangles[owner[ahead_v]].v, 0, true);
         if (t == kNoTriangle) {
-            row[k] = f.background;
+            if (f.n > 1) row[k] = f.background;
             continue;
         }
         b.samples_shaded++;
@@ -378,18 +379,59 @@ void shade_row(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 
 
 }  // namespace
 
+namespace {
+
+// The background's encoded pixel, and its linear value.
+struct Background {
+    uint8_t code[3];
+    float linear[3];
+};
+
+Background background(const Frame &f) {
+    const bool srgb = f.scene.encoding == ZR_ENCODE_SRGB;
+    return {{quantize(f.background.r, srgb), quantize(f.background.g, srgb), quantize(f.background.b, srgb)},
+            {float(f.background.r), float(f.background.g), float(f.background.b)}};
+}
+
+// `count` background pixels from `first` on.
+void fill_background(const Background &bg, const zr_target &target, size_t first, size_t count) {
+    uint8_t *rgb = target.rgb8 + 3 * first;
+    for (size_t p = 0; p < count; ++p) std::memcpy(rgb + 3 * p, bg.code, 3);
+    if (target.linear)
+        for (size_t p = first; p < first + count; ++p) std::memcpy(target.linear + 3 * p, bg.linear, sizeof bg.linear);
+}
+
+// One sample per pixel: the row's shaded runs from `color`, its empty runs as the
+// background's code, written once, not quantized pixel by pixel.
+void store_row(const Frame &f, const Background &bg, const zr_target &target, size_t first, const dvec3 *color,
+               const uint32_t *owner) {
+    const size_t width = size_t(f.width);
+    for (size_t k = 0; k < width;) {
+        const bool empty = owner[k] == kNoTriangle;
+        size_t end = k + 1;
+        while (end < width && (owner[end] == kNoTriangle) == empty) ++end;
+        if (empty) fill_background(bg, target, first + k, end - k);
+        else store_pixels(f, target, first + k, color + k, end - k);
+        k = end;
+    }
+}
+
+}  // namespace
+
 // Deferred: only the sample's nearest triangle is lit, once, whatever the overdraw.
 // With one sample per pixel the sample is the pixel: stored at once, no sum is kept.
 void shade_band(const Frame &f, Band &b, const zr_target &target) {
     const bool direct = f.n == 1;
+    const Background bg = background(f);
     if (direct) b.pixel_sum.clear();
     else b.pixel_sum.assign(size_t(b.rows) * size_t(f.width), dvec3(0));
     b.row_color.resize(size_t(f.sw));
     const int64_t first = int64_t(b.row0) * f.n;
     for (int64_t r = 0; r < int64_t(b.rows) * f.n; ++r) {
-        shade_row(f, b, first + r, &b.owner[size_t(r) * size_t(f.sw)], b.row_color.data());
+        const uint32_t *owner = &b.owner[size_t(r) * size_t(f.sw)];
+        shade_row(f, b, first + r, owner, b.row_color.data());
         if (direct) {
-            store_pixels(f, target, size_t(b.row0 + r) * size_t(f.width), b.row_color.data(), size_t(f.width));
+            store_row(f, bg, target, size_t(b.row0 + r) * size_t(f.width), b.row_color.data(), owner);
             continue;
         }
         size_t pixel_row = size_t(r >> f.n_shift) * size_t(f.width);
@@ -409,16 +451,12 @@ double eye_depth(const Frame &f, double q) {
 
 // A band no triangle touches is the lecture's refresh buffer at its initial value.
 void clear_band(const Frame &f, const Band &b, const zr_target &target) {
-    const bool srgb = f.scene.encoding == ZR_ENCODE_SRGB;
-    const uint8_t code[3] = {quantize(f.background.r, srgb), quantize(f.background.g, srgb),
-                             quantize(f.background.b, srgb)};
-    const size_t first = size_t(b.row0) * size_t(f.width), count = size_t(b.rows) * size_t(f.width);
-    uint8_t *rgb = target.rgb8 + 3 * first;
-    for (size_t p = 0; p < size_t(f.width); ++p) std::memcpy(rgb + 3 * p, code, 3);
-    for (int row = 1; row < b.rows; ++row) std::memcpy(rgb + 3 * size_t(row) * size_t(f.width), rgb, 3 * size_t(f.width));
-    if (target.linear) {
-        const float linear[3] = {float(f.background.r), float(f.background.g), float(f.background.b)};
-        for (size_t p = first; p < first + count; ++p) std::memcpy(target.linear + 3 * p, linear, sizeof linear);
+    const size_t width = size_t(f.width), first = size_t(b.row0) * width, count = size_t(b.rows) * width;
+    fill_background(background(f), target, first, width);  // the first row; the others are copies
+    for (size_t row = 1; row < size_t(b.rows); ++row) {
+        std::memcpy(target.rgb8 + 3 * (first + row * width), target.rgb8 + 3 * first, 3 * width);
+        if (target.linear)
+            std::memcpy(target.linear + 3 * (first + row * width), target.linear + 3 * first, 3 * width * sizeof(float));
     }
     if (target.depth) std::fill(target.depth + first, target.depth + first + count, std::numeric_limits<double>::infinity());
 }

@@ -342,7 +342,6 @@ def measure(quick: bool, reps: int) -> dict:
             agree = float(np.mean(np.abs(np.clip(img_z, 0, 1) - np.clip(gl.frame(), 0, 1))))
             del gl
             cold_z, cold_g = cold[name]
-            n = max(3, reps // 2)
             results["scenes"].append({"scene": name, "triangles": scene.triangle_count,
                                       "pixels": scene.width * scene.height, "zraster": z, "llvmpipe": g,
                                       "cold_zraster": cold_z, "cold_llvmpipe": cold_g, "json_load": parse,
@@ -368,8 +367,14 @@ def measure(quick: bool, reps: int) -> dict:
                     def post():
                         r = client.post(url + "/render" + query, content=body, headers={"content-type": "application/json"})
                         assert r.status_code == 200, r.text[:300]
+                    post()
+                    posts, frames = [], []
+                    for _ in range(reps):  # alternating with the core frame it is compared with
+                        posts.append(_median(post, 1))
+                        frames.append(_median(lambda: zraster.render(scene), 1))
                     results["end_to_end"].append({"scene": name, "body": form + (" " + query if query else ""),
-                                                  "bytes": len(body), "core": z, "post_render": _median(post, n)})
+                                                  "bytes": len(body), "core": statistics.median(frames),
+                                                  "post_render": statistics.median(posts)})
                 if scene.triangle_count >= 100_000:
                     results["stages"].append({"scene": name, "body": form, "stages": stages(body)})
     finally:
@@ -385,6 +390,7 @@ def measure(quick: bool, reps: int) -> dict:
     results["empty_1080p"] = _median(lambda: zraster.render(empty), 9)
     image = zraster.render(scenes(False)["200 spheres scattered in depth (400k, 1920x1080)"]) if not quick else \
         zraster.render(next(iter(scenes(True).values())))
+    n = max(3, reps // 2)
     results["png"] = [(level, _median(lambda: zraster.encode(image, "png", compression=level), n),
                        len(zraster.encode(image, "png", compression=level))) for level in (0, 1, 2, 3, 6, 9)]
     results["sweeps"] = sweeps(quick, max(3, reps // 2))
@@ -431,7 +437,8 @@ def report(r: dict) -> str:
                                                       for p in names) + " |")
     lines += ["", "POST /render over one kept-alive HTTP connection to `zraster serve`: the scene as a client sends it "
                   "(primitives, or written out as meshes in JSON lists or base64 arrays), PNG at the default zlib "
-                  "level 1 unless `?compression=0` (stored: ~10x the bytes).",
+                  "level 1 unless `?compression=0` (stored: ~10x the bytes). Each POST alternates with a core frame "
+                  "of the same scene in this process; the ratio is of their medians.",
               "", "| scene | body | size MB | POST /render (JSON in, PNG out) ms | core frame ms | ratio |",
               "| --- | --- | ---: | ---: | ---: | ---: |"]
     for s in r["end_to_end"]:

@@ -367,14 +367,9 @@ def measure(quick: bool, reps: int) -> dict:
                     def post():
                         r = client.post(url + "/render" + query, content=body, headers={"content-type": "application/json"})
                         assert r.status_code == 200, r.text[:300]
-                    post()
-                    posts, frames = [], []
-                    for _ in range(reps):  # alternating with the core frame it is compared with
-                        posts.append(_median(post, 1))
-                        frames.append(_median(lambda: zraster.render(scene), 1))
+                    post()  # the server's first request of this body: its memory is then reused
                     results["end_to_end"].append({"scene": name, "body": form + (" " + query if query else ""),
-                                                  "bytes": len(body), "core": statistics.median(frames),
-                                                  "post_render": statistics.median(posts)})
+                                                  "bytes": len(body), "core": z, "post_render": _median(post, reps)})
                 if scene.triangle_count >= 100_000:
                     results["stages"].append({"scene": name, "body": form, "stages": stages(body)})
     finally:
@@ -437,8 +432,9 @@ def report(r: dict) -> str:
                                                       for p in names) + " |")
     lines += ["", "POST /render over one kept-alive HTTP connection to `zraster serve`: the scene as a client sends it "
                   "(primitives, or written out as meshes in JSON lists or base64 arrays), PNG at the default zlib "
-                  "level 1 unless `?compression=0` (stored: ~10x the bytes). Each POST alternates with a core frame "
-                  "of the same scene in this process; the ratio is of their medians.",
+                  "level 1 unless `?compression=0` (stored: ~10x the bytes). Medians of --reps requests after one "
+                  "unmeasured; the core frame is the first table's (a frame timed right after a request runs "
+                  "slower, as the server winds down, so alternating them would flatter the ratio).",
               "", "| scene | body | size MB | POST /render (JSON in, PNG out) ms | core frame ms | ratio |",
               "| --- | --- | ---: | ---: | ---: | ---: |"]
     for s in r["end_to_end"]:

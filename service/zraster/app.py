@@ -221,8 +221,8 @@ RENDER_ERRORS = {**ERRORS, **{status: {"description": text, "content": {"applica
                                                    (504, "The render exceeded the time budget and was stopped"))}}
 
 
-def reuse_freed_memory() -> bool:
-    """Let glibc keep freed memory for the next request (False where there is no glibc).
+def _reuse_freed_memory() -> None:
+    """Let glibc keep freed memory for the next request (elsewhere the allocator's defaults stand).
 
     By default it hands every freed block over a few MiB straight back to the kernel, so
     each request's body, text and arrays land on fresh pages the kernel must fault in and
@@ -232,11 +232,11 @@ def reuse_freed_memory() -> bool:
     import ctypes
     import platform
 
-    if platform.libc_ver()[0] != "glibc":
-        return False
-    mallopt = ctypes.CDLL(None).mallopt
-    m_trim_threshold, m_mmap_threshold = -1, -3  # malloc.h
-    return bool(mallopt(m_mmap_threshold, 32 << 20)) and bool(mallopt(m_trim_threshold, 256 << 20))
+    if platform.libc_ver()[0] == "glibc":
+        mallopt = ctypes.CDLL(None).mallopt
+        m_trim_threshold, m_mmap_threshold = -1, -3  # malloc.h
+        mallopt(m_mmap_threshold, 32 << 20)
+        mallopt(m_trim_threshold, 256 << 20)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -246,7 +246,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI):
         app.state.settings = settings
         app.state.started = time.time()
-        reuse_freed_memory()
+        _reuse_freed_memory()
         yield
 
     app = FastAPI(title="zraster", version=__version__, lifespan=lifespan,

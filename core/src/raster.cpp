@@ -141,7 +141,7 @@ uint32_t count_bands(const Frame &f, const Triangle &tri, Share &share) {
 }
 
 // Each band's list, in scene order: every share fills its part of each band's list. It
-// reads the 4-byte band spans, not the 64-byte triangles: at 1M triangles, 4 MB, not 64.
+// reads the 4-byte band spans, not the 32-byte triangles: at 1M triangles, 4 MB, not 32.
 void bin_triangles(Frame &f) {
     const size_t bands = f.bin_start.size() - 1;
     std::vector<uint64_t> cursor(f.shares.size() * bands);  // cursor[share * bands + band]

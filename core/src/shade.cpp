@@ -294,19 +294,6 @@ void light_lanes(const Frame &f, const zr_material &m, Lanes &s, LightingCount &
     light_lanes_baseline(f, m, s, count);
 }
 
-void illuminate_batch(const Frame &f, const zr_material &m, int n, const dvec3 *P, const dvec3 *N, bool unit_normals,
-                      dvec3 *I, LightingCount &count) {
-    Lanes s;
-    s.n = n;
-    s.unit_normals = unit_normals;
-    for (int i = 0; i < n; ++i) {
-        s.px[i] = P[i].x, s.py[i] = P[i].y, s.pz[i] = P[i].z;
-        s.nx[i] = N[i].x, s.ny[i] = N[i].y, s.nz[i] = N[i].z;
-    }
-    light_lanes(f, m, s, count);
-    for (int i = 0; i < n; ++i) I[i] = dvec3(s.r[i], s.g[i], s.b[i]);
-}
-
 }  // namespace
 
 void LightQueue::add(const zr_material &m, dvec3 position, dvec3 normal, dvec3 *to) {
@@ -317,9 +304,15 @@ void LightQueue::add(const zr_material &m, dvec3 position, dvec3 normal, dvec3 *
 
 void LightQueue::flush() {
     if (n_ == 0) return;
-    dvec3 lit[kLightBatch];
-    illuminate_batch(f_, *material_, n_, position_, normal_, unit_normals_, lit, count_);
-    for (int i = 0; i < n_; ++i) *out_[i] = lit[i];
+    Lanes s;
+    s.n = n_;
+    s.unit_normals = unit_normals_;
+    for (int i = 0; i < n_; ++i) {
+        s.px[i] = position_[i].x, s.py[i] = position_[i].y, s.pz[i] = position_[i].z;
+        s.nx[i] = normal_[i].x, s.ny[i] = normal_[i].y, s.nz[i] = normal_[i].z;
+    }
+    light_lanes(f_, *material_, s, count_);
+    for (int i = 0; i < n_; ++i) *out_[i] = dvec3(s.r[i], s.g[i], s.b[i]);
     n_ = 0;
 }
 
@@ -376,10 +369,6 @@ void shade_row(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 
     }
     flush_lanes(f, object, s, row, b.lighting);
 }
-
-}  // namespace
-
-namespace {
 
 // The background's encoded pixel, and its linear value.
 struct Background {

@@ -91,6 +91,11 @@ void clip_polygon(Polygon &poly, int plane, double guard) {
 
 
 // The counts of one share of the triangles, summed into the stats at the end.
+// A triangle crossing the near plane or the guard band, and the slot naming its fan.
+struct Clipped {
+    uint64_t t, slot;
+};
+
 struct Counts {
     uint64_t edge_on = 0, culled = 0, outside = 0, clipped = 0, drawn = 0;
     LightingCount lighting;
@@ -263,12 +268,13 @@ void cull_and_clip(Frame &f) {
         f.shares[c].bands.assign(f.bin_start.size() - 1, 0);
     }
     std::vector<Counts> counts(n_shares);
-    std::vector<std::vector<uint64_t>> to_clip(n_shares);
+    std::vector<std::vector<Clipped>> to_clip(n_shares);
     const bool gouraud = f.scene.shading == ZR_SHADE_GOURAUD, flat = f.scene.shading == ZR_SHADE_FLAT;
     std::vector<uint8_t> sides(gouraud ? f.vertices.size() : 0);
-    // Triangle t of the sequence goes to slot t: the shares write without waiting for
-    // each other, and the slots of dropped triangles are never read. Fans of clipped
-    // triangles go after the slots; room for some is reserved (never touched if unused).
+    // A share's drawn and clipped triangles fill the slots from its first on, in order:
+    // the shares write without waiting for each other, and the slots dropped faces
+    // leave at a share's end are never touched (half the memory when back faces are
+    // culled). Fans of clipped triangles go after the slots; room for some is reserved.
     f.kind.resize(total);
     f.triangles.reserve(total + total / 8 + 64);
     f.triangles.resize(total);
@@ -285,6 +291,7 @@ void cull_and_clip(Frame &f) {
             if (share.begin == share.end) continue;
             LightQueue faces(f, count.lighting, false);
             auto objects = objects_from(f, share.begin);
+            uint64_t slot = share.begin;
             for (uint64_t t = share.begin; t < share.end; ++t) {
                 if (t % 65536 == 0) check_cancel(f.scene);
                 const Placed &at = objects(t);
@@ -293,7 +300,7 @@ void cull_and_clip(Frame &f) {
                 const uint8_t k = classify(f, at, t, count);
                 f.kind[t] = k;
                 if (k == kDrop) continue;
-                if (k & kClip) to_clip[c].push_back(t);
+                if (k & kClip) to_clip[c].push_back({t, slot++});
                 const uint32_t *tri = source_triangle(f, at, t);
                 if (gouraud) {
                     uint8_t bit = uint8_t((k & kBack) ? 2 : 1);
@@ -303,17 +310,18 @@ void cull_and_clip(Frame &f) {
                     }
                 }
                 if (!(k & kKeep)) continue;
-                Triangle &out = f.triangles[t];
+                Triangle &out = f.triangles[slot];
                 for (int i = 0; i < 3; ++i) out.v[i] = at.first_vertex + tri[i];
                 out.object = at.object;
                 out.back = (k & kBack) != 0;
                 out.culled = (k & kCulled) != 0;
                 count.drawn++;
-                f.band_span[t] = setup_triangle(f, out) ? count_bands(f, out, share) : kNoBands;
+                f.band_span[slot] = setup_triangle(f, out) ? count_bands(f, out, share) : kNoBands;
                 if (flat) {
                     const FacePoint p = flat_point(f, at, t, k & kBack);
-                    faces.add(f.scene.objects[at.object].material, p.centroid, p.normal, &f.flat_color[t]);
+                    faces.add(f.scene.objects[at.object].material, p.centroid, p.normal, &f.flat_color[slot]);
                 }
+                ++slot;
             }
             faces.flush();
         }
@@ -323,7 +331,7 @@ void cull_and_clip(Frame &f) {
     // 2. Clip the few triangles that cross the near plane or the guard band, in order;
     //    a clipped triangle's slot names its fan: v[0] the first fan slot, v[1] the count.
     for (uint64_t c = 0; c < n_shares; ++c)
-        for (uint64_t t : to_clip[c]) {
+        for (const auto [t, slot] : to_clip[c]) {
             check_cancel(f.scene);
             counts[c].clipped++;
             const Placed &at = objects_from(f, t)(t);
@@ -335,7 +343,7 @@ void cull_and_clip(Frame &f) {
                 n = 0;
             }
             if (first + uint64_t(n) >= kNoTriangle) throw Invalid("objects: too many triangles after clipping");
-            f.triangles[t].v[0] = uint32_t(first), f.triangles[t].v[1] = uint32_t(n);
+            f.triangles[slot].v[0] = uint32_t(first), f.triangles[slot].v[1] = uint32_t(n);
             counts[c].drawn += uint64_t(n);
             dvec3 color(0);
             if (n > 0 && flat) {

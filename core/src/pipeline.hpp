@@ -198,7 +198,7 @@ struct Arrays {
     BigVector<dvec3> face_cross;          // per triangle of such an object, while it is summed
     BigVector<VertexColor> vertex_color;  // gouraud only, per vertex
     BigVector<uint8_t> kind;              // per triangle of the placed objects: clip.cpp's decision
-    BigVector<Triangle> triangles;        // slot t: triangle t of the placed objects; then fans
+    BigVector<Triangle> triangles;        // each share's drawn and clipped triangles from its begin; then fans
     BigVector<dvec3> flat_color;          // flat only, per triangle slot
     BigVector<uint32_t> band_span;        // per drawn triangle slot: its first band | last band << 16
     BigVector<uint32_t> bin;              // every band's triangles, one band after the other

@@ -157,13 +157,16 @@ void bin_triangles(Frame &f) {
         for (uint32_t band = span & 0xffff; band <= span >> 16; ++band) f.bin[share_cursor[band]++] = t;
     };
     parallel_for(f.threads, f.shares.size(), 1, [&](size_t s0, size_t s1) {
-        for (size_t s = s0; s < s1; ++s)
+        for (size_t s = s0; s < s1; ++s) {
+            uint32_t slot = uint32_t(f.shares[s].begin);  // the slots as cull_and_clip filled them
             for (uint64_t t = f.shares[s].begin; t < f.shares[s].end; ++t) {
                 const uint8_t k = f.kind[t];
-                if (k & kKeep) add(&cursor[s * bands], uint32_t(t));
+                if (k & kKeep) add(&cursor[s * bands], slot);
                 if (k & kClip)  // its fan, in fan order
-                    for (uint32_t i = 0; i < f.triangles[t].v[1]; ++i) add(&cursor[s * bands], f.triangles[t].v[0] + i);
+                    for (uint32_t i = 0; i < f.triangles[slot].v[1]; ++i) add(&cursor[s * bands], f.triangles[slot].v[0] + i);
+                slot += (k & (kKeep | kClip)) != 0;
             }
+        }
     });
 }
 

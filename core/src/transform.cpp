@@ -65,17 +65,40 @@ dmat3 normal_matrix(const dmat4 &model) {
 
 namespace {
 
-// A plane of the view volume that all eight corners of the object's bounds lie beyond.
-bool bounds_outside(const dmat4 &to_clip, const zr_object &o) {
-    dvec3 lo(o.positions[0], o.positions[1], o.positions[2]), hi = lo;
-    for (uint64_t i = 1; i < o.n_positions; ++i) {
-        dvec3 p(o.positions[3 * i], o.positions[3 * i + 1], o.positions[3 * i + 2]);
-        lo = glm::min(lo, p);
-        hi = glm::max(hi, p);
+// An object's bounds in object space.
+struct Box {
+    dvec3 lo, hi;
+};
+
+Box box_of(const double *p, uint64_t begin, uint64_t end) {
+    Box b{dvec3(p[3 * begin], p[3 * begin + 1], p[3 * begin + 2]), {}};
+    b.hi = b.lo;
+    for (uint64_t i = begin + 1; i < end; ++i) {
+        dvec3 q(p[3 * i], p[3 * i + 1], p[3 * i + 2]);
+        b.lo = glm::min(b.lo, q);
+        b.hi = glm::max(b.hi, q);
     }
+    return b;
+}
+
+// A big object's bounds, its positions shared out: min and max are exact, so the box is
+// the same for any split.
+Box shared_box_of(int threads, const zr_object &o) {
+    std::vector<Box> part(size_t(threads) * kPiecesPerWorker);
+    const uint64_t n = o.n_positions;
+    parallel_for(threads, part.size(), 1, [&](size_t c0, size_t c1) {
+        for (size_t c = c0; c < c1; ++c) part[c] = box_of(o.positions, n * c / part.size(), n * (c + 1) / part.size());
+    });
+    Box b = part[0];
+    for (const Box &q : part) b.lo = glm::min(b.lo, q.lo), b.hi = glm::max(b.hi, q.hi);
+    return b;
+}
+
+// A plane of the view volume that all eight corners of the box lie beyond.
+bool box_outside(const dmat4 &to_clip, const Box &b) {
     unsigned all = 0x3f;
     for (int i = 0; i < 8; ++i) {
-        dvec3 p((i & 1) ? hi.x : lo.x, (i & 2) ? hi.y : lo.y, (i & 4) ? hi.z : lo.z);
+        dvec3 p((i & 1) ? b.hi.x : b.lo.x, (i & 2) ? b.hi.y : b.lo.y, (i & 4) ? b.hi.z : b.lo.z);
         dvec4 c = to_clip * dvec4(p, 1);
         unsigned out = (c.x > c.w) | (c.x < -c.w) << 1 | (c.y > c.w) << 2 |
                        (c.y < -c.w) << 3 | (c.z > c.w) << 4 | (c.z < -c.w) << 5;
@@ -158,16 +181,24 @@ void store_vertex(Vertex &dst, const Vertex &src, bool stream) {
 }  // namespace
 
 void transform_objects(Frame &f) {
-    // Which objects lie outside, on every worker for a big scene: a pass over all positions.
+    // Which objects lie outside, a pass over all positions: the workers share out the
+    // small objects, and each big one's positions.
+    auto big = [&](const zr_object &o) { return worth_threads(f.threads, o.n_positions) > 1; };
     uint64_t positions = 0;
     for (uint64_t i = 0; i < f.scene.n_objects; ++i) positions += f.scene.objects[i].n_positions;
     std::vector<uint8_t> outside(f.scene.n_objects);
+    auto test = [&](size_t i, const Box &b) {
+        outside[i] = box_outside(f.camera.view_proj * model_matrix(f.scene.objects[i].matrix), b);
+    };
     parallel_for(worth_threads(f.threads, positions), f.scene.n_objects, 1, [&](size_t begin, size_t end) {
         for (size_t i = begin; i < end; ++i) {
             const zr_object &o = f.scene.objects[i];
-            outside[i] = o.n_positions == 0 || bounds_outside(f.camera.view_proj * model_matrix(o.matrix), o);
+            if (o.n_positions == 0) outside[i] = 1;
+            else if (!big(o)) test(i, box_of(o.positions, 0, o.n_positions));
         }
     });
+    for (uint64_t i = 0; i < f.scene.n_objects; ++i)
+        if (big(f.scene.objects[i])) test(i, shared_box_of(f.threads, f.scene.objects[i]));
     uint64_t vertices = 0, triangles = 0;
     for (uint64_t i = 0; i < f.scene.n_objects; ++i) {
         const zr_object &o = f.scene.objects[i];

@@ -36,6 +36,18 @@ def test_objects_outside_the_view_never_reach_triangle_setup():
     assert s.triangles_rasterized < 2 * 24 * 11
 
 
+def test_a_big_objects_bounds_take_all_its_positions_for_any_number_of_threads():
+    # 68702 positions each: enough for the workers to share out each object's bounds.
+    big = {"primitive": {"type": "sphere", "radius": 1, "segments": 300, "rings": 230}}
+    behind = dict(big, transform={"translate": [0, 0, 9]})
+    # Only its lowest rings, the last positions, are in view (the view reaches y = 2.07).
+    peeking = dict(big, transform={"translate": [0, 2.9, 0]})
+    for threads in (1, 2, 3):
+        s = zraster.render_result(doc([behind, peeking]), threads=threads).stats
+        assert s.objects_outside == 1
+        assert s.triangles_rasterized > 0
+
+
 def test_a_lone_convex_mesh_needs_no_depth_buffer_and_renders_the_same():
     alone = zraster.render_result(doc([sphere()]), depth=True)
     assert alone.stats.depth_buffer == 0 and alone.stats.fragments_tested == 0

@@ -287,7 +287,7 @@ void cull_and_clip(Frame &f) {
     parallel_for(f.threads, n_shares, 1, [&](size_t c0, size_t c1) {
         for (size_t c = c0; c < c1; ++c) {
             Share &share = f.shares[c];
-            Counts &count = counts[c];
+            Counts count;  // local: the shares' counts side by side would share cache lines
             if (share.begin == share.end) continue;
             LightQueue faces(f, count.lighting, false);
             auto objects = objects_from(f, share.begin);
@@ -324,6 +324,7 @@ void cull_and_clip(Frame &f) {
                 ++slot;
             }
             faces.flush();
+            counts[c] = count;
         }
     });
     if (gouraud) light_vertices(f, sides);

@@ -398,8 +398,8 @@ def test_an_unrotated_transform_is_its_scale_bit_for_bit(scale):
 
 # ---- a cold start -----------------------------------------------------------
 
-def test_import_needs_no_c_parser_no_package_metadata_and_no_dataclasses():
-    modules = ('pycparser', 'importlib.metadata', 'OpenImageIO', 'dataclasses')  # each cost milliseconds
+def test_import_needs_no_c_parser_no_package_metadata_no_dataclasses_and_no_threading():
+    modules = ('pycparser', 'importlib.metadata', 'OpenImageIO', 'dataclasses', 'threading')  # each costs 0.5 ms or more
     code = f"import sys, zraster; print(sorted(m for m in {modules!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd="/")
     assert out.stdout.strip() == "[]"

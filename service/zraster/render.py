@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import atexit
-import threading
+from _thread import allocate_lock  # threading.Lock itself: importing threading costs 0.6 ms
 from collections.abc import Callable
 
 import numpy as np
@@ -74,7 +74,7 @@ class RenderResult(Record):
 _IDLE = 2
 _KEPT_BYTES = 256 << 20
 _idle: list = []
-_idle_lock = threading.Lock()
+_idle_lock = allocate_lock()
 
 
 def _take_workspace():

@@ -58,11 +58,12 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
                        make_edge(*v[0], *v[1], step, offset)};
     // The depth plane per sample step: -A/C and -B/C, and its value at a sample.
     const double pitch = 1.0 / f.n, dq_dx = q.dq_dx * pitch, dq_dy = q.dq_dy * pitch;
-    auto plane = [&](int64_t k, int64_t r) {
-        return q.q0 + q.dq_dx * ((double(k) + 0.5) * pitch - v[0]->x) + q.dq_dy * ((double(r) + 0.5) * pitch - v[0]->y);
-    };
-    const bool incremental = f.scene.depth_mode == ZR_DEPTH_INCREMENTAL;
-    const bool keep_depth = !b.depth.empty();
+    const double x0 = v[0]->x, y0 = v[0]->y;
+    auto plane = [&](int64_t k, double row) { return q.q0 + q.dq_dx * ((double(k) + 0.5) * pitch - x0) + row; };
+    const bool incremental = f.scene.depth_mode == ZR_DEPTH_INCREMENTAL, depth_test = f.depth_test;
+    double *const depth_at = b.depth.empty() ? nullptr : b.depth.data();  // null unless tested or kept
+    uint32_t *const owner = b.owner.data();
+    uint64_t tested = 0, passed = 0;  // counted here, not in the band: kept in registers
 
     bool have_start = false;  // incremental: depth at the previous row's first covered sample
     int64_t start_k = 0, start_r = 0;
@@ -73,33 +74,34 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
         bool in_span = false;
         double depth = 0;
         size_t row = size_t(r - band_r0) * size_t(f.sw);
+        const double row_q = q.dq_dy * ((double(r) + 0.5) * pitch - y0);  // plane()'s row term
         for (int64_t k = k0; k <= k1; ++k) {
             if (((E[0] + e[0].bias) | (E[1] + e[1].bias) | (E[2] + e[2].bias)) >= 0) {
                 if (!incremental) {
-                    depth = plane(k, r);
+                    depth = plane(k, row_q);
                 } else if (in_span) {
                     depth += dq_dx;  // z' = z - A/C, as dq_dx = -A/C
                 } else {
                     // First sample of the span: down the edge, z' = z - (A dx + B dy)/C.
                     depth = have_start ? start_q + dq_dx * double(k - start_k) + dq_dy * double(r - start_r)
-                                       : plane(k, r);
+                                       : plane(k, row_q);
                     have_start = true;
                     start_k = k, start_r = r, start_q = depth;
                 }
                 in_span = true;
                 size_t s = row + size_t(k);
-                if (!f.depth_test) {  // no two visible faces overlap: only the far plane decides
+                if (!depth_test) {  // no two visible faces overlap: only the far plane decides
                     if (depth >= 0) {
-                        if (keep_depth) b.depth[s] = depth;
-                        b.owner[s] = t;
-                        b.fragments_passed++;
+                        if (depth_at) depth_at[s] = depth;
+                        owner[s] = t;
+                        passed++;
                     }
                 } else {
-                    b.fragments_tested++;
-                    if (depth >= 0 && depth > b.depth[s]) {  // strict: ties keep the earlier triangle
-                        b.depth[s] = depth;
-                        b.owner[s] = t;
-                        b.fragments_passed++;
+                    tested++;
+                    if (depth >= 0 && depth > depth_at[s]) {  // strict: ties keep the earlier triangle
+                        depth_at[s] = depth;
+                        owner[s] = t;
+                        passed++;
                     }
                 }
             } else if (in_span) {
@@ -108,6 +110,8 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
             for (int i = 0; i < 3; ++i) E[i] += e[i].step_x;
         }
     }
+    b.fragments_tested += tested;
+    b.fragments_passed += passed;
 }
 
 }  // namespace

@@ -28,6 +28,19 @@ const char *skip_space(const char *p, const char *end) {
     return p;
 }
 
+// Past the digits at p, eight at a time while they last: a coordinate's 17 take three
+// steps, not 17. A byte is a digit (0x30..0x39) when its high nibble is 3 and adding 6
+// leaves it 3.
+const char *skip_digits(const char *p, const char *end) {
+    constexpr uint64_t high = 0xF0F0F0F0F0F0F0F0u, six = 0x0606060606060606u, threes = 0x3333333333333333u;
+    for (uint64_t v; end - p >= 8; p += 8) {
+        std::memcpy(&v, p, 8);
+        if (((v & high) | (((v + six) & high) >> 4)) != threes) break;
+    }
+    while (p < end && is_digit(*p)) ++p;
+    return p;
+}
+
 // One array's rows into the value slots; false (nothing kept) when it is not exactly
 // [[n, n, n], ...] of numbers that Python's json gives as int64 or double.
 class RowsParser {
@@ -65,12 +78,12 @@ class RowsParser {
         if (q < end_ && *q == '-') ++q;
         if (q == end_ || !is_digit(*q)) return false;
         if (*q == '0') ++q;
-        else while (q < end_ && is_digit(*q)) ++q;
+        else q = skip_digits(q, end_);
         bool integer = true;
         if (q < end_ && *q == '.') {
             integer = false;
             if (++q == end_ || !is_digit(*q)) return false;
-            while (q < end_ && is_digit(*q)) ++q;
+            q = skip_digits(q, end_);
         }
         if (q < end_ && (*q == 'e' || *q == 'E')) {
             integer = false;

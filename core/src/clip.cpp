@@ -90,12 +90,12 @@ void clip_polygon(Polygon &poly, int plane, double guard) {
 }
 
 
-// The counts of one share of the triangles, summed into the stats at the end.
 // A triangle crossing the near plane or the guard band, and the slot naming its fan.
 struct Clipped {
     uint64_t t, slot;
 };
 
+// The counts of one share of the triangles, summed into the stats at the end.
 struct Counts {
     uint64_t edge_on = 0, culled = 0, outside = 0, clipped = 0, drawn = 0;
     LightingCount lighting;
@@ -273,8 +273,8 @@ void cull_and_clip(Frame &f) {
     std::vector<uint8_t> sides(gouraud ? f.vertices.size() : 0);
     // A share's drawn and clipped triangles fill the slots from its first on, in order:
     // the shares write without waiting for each other, and the slots dropped faces
-    // leave at a share's end are never touched (half the memory when back faces are
-    // culled). Fans of clipped triangles go after the slots; room for some is reserved.
+    // leave at a share's end are never touched (about half the pages when back faces
+    // are culled). Fans of clipped triangles go after the slots; room for some is reserved.
     f.kind.resize(total);
     f.triangles.reserve(total + total / 8 + 64);
     f.triangles.resize(total);

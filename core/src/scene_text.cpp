@@ -28,9 +28,9 @@ const char *skip_space(const char *p, const char *end) {
     return p;
 }
 
-// Past the digits at p, eight at a time while they last: a coordinate's 17 take three
-// steps, not 17. A byte is a digit (0x30..0x39) when its high nibble is 3 and adding 6
-// leaves it 3.
+// Past the digits at p, eight at a time while they last: a coordinate's 17 take two
+// steps and a byte, not 17. A byte is a digit (0x30..0x39) when its high nibble is 3 and
+// adding 6 leaves it 3.
 const char *skip_digits(const char *p, const char *end) {
     constexpr uint64_t high = 0xF0F0F0F0F0F0F0F0u, six = 0x0606060606060606u, threes = 0x3333333333333333u;
     for (uint64_t v; end - p >= 8; p += 8) {

@@ -316,7 +316,7 @@ void cull_and_clip(Frame &f) {
                 out.back = (k & kBack) != 0;
                 out.culled = (k & kCulled) != 0;
                 count.drawn++;
-                f.band_span[slot] = setup_triangle(f, out) ? count_bands(f, out, share) : kNoBands;
+                f.band_span[slot] = setup_triangle(f, out, share);
                 if (flat) {
                     const FacePoint p = flat_point(f, at, t, k & kBack);
                     faces.add(f.scene.objects[at.object].material, p.centroid, p.normal, &f.flat_color[slot]);
@@ -354,8 +354,7 @@ void cull_and_clip(Frame &f) {
             }
             for (uint64_t i = first; i < first + uint64_t(n); ++i) {
                 if (flat) f.flat_color.push_back(color);
-                f.band_span.push_back(setup_triangle(f, f.triangles[i]) ? count_bands(f, f.triangles[i], f.shares[c])
-                                                                        : kNoBands);
+                f.band_span.push_back(setup_triangle(f, f.triangles[i], f.shares[c]));
             }
         }
     bin_triangles(f);

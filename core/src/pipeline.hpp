@@ -271,9 +271,9 @@ void transform_objects(Frame &f);                  // transform.cpp
 void cull_and_clip(Frame &f);                      // clip.cpp
 bool project_vertex(const Frame &f, Vertex &v);    // clip.cpp
 unsigned outcode(const dvec4 &c, double guard);    // clip.cpp
-bool setup_triangle(const Frame &f, Triangle &tri);  // raster.cpp: orientation and bounds
-// The bands a set-up triangle covers, counted in its share; its band_span.
-uint32_t count_bands(const Frame &f, const Triangle &tri, Share &share);  // raster.cpp
+// Winds a triangle counter-clockwise, sets its bounds and counts it in the bands of its
+// share it covers: its band_span, kNoBands when it covers no sample.
+uint32_t setup_triangle(const Frame &f, Triangle &tri, Share &share);  // raster.cpp
 void bin_triangles(Frame &f);                      // raster.cpp: the bands' lists from the shares
 void raster_band(const Frame &f, Band &b, bool keep_depth);  // raster.cpp
 void shade_band(const Frame &f, Band &b, const zr_target &target);  // shade.cpp

@@ -116,12 +116,12 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
 
 }  // namespace
 
-bool setup_triangle(const Frame &f, Triangle &tri) {
+uint32_t setup_triangle(const Frame &f, Triangle &tri, Share &share) {
     const int64_t offset = f.step / 2;
     tri.k0 = 0, tri.k1 = -1, tri.r0 = 0, tri.r1 = -1;
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
     int64_t area = int64_t(v[1]->X - v[0]->X) * (v[2]->Y - v[0]->Y) - int64_t(v[1]->Y - v[0]->Y) * (v[2]->X - v[0]->X);
-    if (area == 0) return false;  // collapsed onto a line by snapping: covers no sample
+    if (area == 0) return kNoBands;  // collapsed onto a line by snapping: covers no sample
     if (area < 0) {
         std::swap(tri.v[1], tri.v[2]);
         std::swap(v[1], v[2]);
@@ -133,13 +133,9 @@ bool setup_triangle(const Frame &f, Triangle &tri) {
     int64_t k1 = std::min<int64_t>(f.sw - 1, floor_shift(hi_x - offset, shift));
     int64_t r0 = std::max<int64_t>(0, ceil_shift(lo_y - offset, shift));
     int64_t r1 = std::min<int64_t>(f.sh - 1, floor_shift(hi_y - offset, shift));
-    if (k0 > k1 || r0 > r1) return false;
+    if (k0 > k1 || r0 > r1) return kNoBands;
     tri.k0 = int32_t(k0), tri.k1 = int32_t(k1), tri.r0 = int32_t(r0), tri.r1 = int32_t(r1);
-    return true;
-}
-
-uint32_t count_bands(const Frame &f, const Triangle &tri, Share &share) {
-    const uint32_t first = uint32_t(tri.r0 >> f.band_shift), last = uint32_t(tri.r1 >> f.band_shift);
+    const uint32_t first = uint32_t(r0 >> f.band_shift), last = uint32_t(r1 >> f.band_shift);
     for (uint32_t band = first; band <= last; ++band) share.bands[band]++;
     return first | last << 16;
 }

@@ -319,11 +319,16 @@ def stages(body: bytes) -> dict:
 
 
 def measure(quick: bool, reps: int) -> dict:
+    import http.client
+
     import httpx
     results = {"scenes": [], "scaling": [], "simd": [], "stages": [], "end_to_end": []}
     from bench.server import start_server
     proc, url = start_server("--max-side", "4096", "--max-triangles", "2000000", "--max-body-bytes", str(1 << 30))
-    client = httpx.Client(timeout=120)  # one kept-alive connection, as a real client would use
+    # One kept-alive connection per client, as a real client would use. The standard
+    # library's client times the server; httpx, in Python throughout, adds its own parsing.
+    conn = http.client.HTTPConnection("127.0.0.1", int(url.rsplit(":", 1)[1]), timeout=120)
+    client = httpx.Client(timeout=120)
     cold = {name: cold_starts(original) for name, original in scenes(quick).items()}  # before this process grows
     try:
         for name, original in scenes(quick).items():
@@ -365,14 +370,26 @@ def measure(quick: bool, reps: int) -> dict:
             for form, body in bodies(original).items():
                 for query in ("", "?compression=0") if form == "primitives" else ("",):
                     def post():
+                        conn.request("POST", "/render" + query, body=body, headers={"content-type": "application/json"})
+                        r = conn.getresponse()
+                        data = r.read()
+                        assert r.status == 200, data[:300]
+                    def post_httpx():
                         r = client.post(url + "/render" + query, content=body, headers={"content-type": "application/json"})
                         assert r.status_code == 200, r.text[:300]
-                    post()  # the server's first request of this body: its memory is then reused
+                    post(), post_httpx()  # the server's first requests of this body: its memory is then reused
+                    times = {post: [], post_httpx: []}
+                    for _ in range(reps):  # alternating
+                        for send, t in times.items():
+                            t.append(_median(send, 1))
                     results["end_to_end"].append({"scene": name, "body": form + (" " + query if query else ""),
-                                                  "bytes": len(body), "core": z, "post_render": _median(post, reps)})
+                                                  "bytes": len(body), "core": z,
+                                                  "post_render": statistics.median(times[post]),
+                                                  "post_render_httpx": statistics.median(times[post_httpx])})
                 if scene.triangle_count >= 100_000:
                     results["stages"].append({"scene": name, "body": form, "stages": stages(body)})
     finally:
+        conn.close()
         client.close()
         proc.terminate()
         proc.wait(10)
@@ -430,16 +447,19 @@ def report(r: dict) -> str:
     for s in r["simd"]:
         lines.append(f"| {s['scene']} | " + " | ".join(f"{s['paths'][p] * 1e3:.1f}" if p in s["paths"] else "n/a"
                                                       for p in names) + " |")
-    lines += ["", "POST /render over one kept-alive HTTP connection to `zraster serve`: the scene as a client sends it "
-                  "(primitives, or written out as meshes in JSON lists or base64 arrays), PNG at the default zlib "
-                  "level 1 unless `?compression=0` (stored: ~10x the bytes). Medians of --reps requests after one "
-                  "unmeasured; the core frame is the first table's (a frame timed right after a request runs "
-                  "slower, as the server winds down, so alternating them would flatter the ratio).",
-              "", "| scene | body | size MB | POST /render (JSON in, PNG out) ms | core frame ms | ratio |",
-              "| --- | --- | ---: | ---: | ---: | ---: |"]
+    lines += ["", "POST /render to `zraster serve`, each client over one kept-alive HTTP connection: the scene as a "
+                  "client sends it (primitives, or written out as meshes in JSON lists or base64 arrays), PNG at the "
+                  "default zlib level 1 unless `?compression=0` (stored: ~10x the bytes). Medians of --reps requests "
+                  "after one unmeasured, the two clients alternating. The ratio is the standard library's "
+                  "`http.client`, which leaves the time to the server; httpx, written in Python throughout, adds its "
+                  "own parsing of the request and the response. The core frame is the first table's (a frame timed "
+                  "right after a request runs slower, as the server winds down, so alternating them would flatter "
+                  "the ratio).",
+              "", "| scene | body | size MB | POST /render (JSON in, PNG out) ms | with httpx ms | core frame ms | ratio |",
+              "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
     for s in r["end_to_end"]:
         lines.append(f"| {s['scene']} | {s['body']} | {s['bytes'] / 1e6:.1f} | {s['post_render'] * 1e3:.0f} | "
-                     f"{s['core'] * 1e3:.1f} | {s['post_render'] / s['core']:.1f} |")
+                     f"{s['post_render_httpx'] * 1e3:.0f} | {s['core'] * 1e3:.1f} | {s['post_render'] / s['core']:.2f} |")
     for s in r["stages"]:
         lines += ["", f"Stages of {s['scene']}, sent as {s['body']} (in process, medians of 5 renders; Python memory is what "
                       "tracemalloc sees allocated, address space included: the fast JSON path reserves 8 bytes per 2 "

@@ -166,6 +166,9 @@ void transform_vertex(const Frame &f, const Placed &at, const zr_object &o, size
 
 // A vertex array bigger than the caches is written once and read again only by the cull
 // pass: streaming stores skip reading each line in before overwriting it (half the traffic).
+// Not into memory just allocated: the kernel zeroes each new page through the cache as it
+// faults it in, so plain stores hit, where streaming ones would write the page out twice
+// (a cold 400k-triangle render: transform ~10.4 ms streaming, ~8.8 ms not).
 void store_vertex(Vertex &dst, const Vertex &src, bool stream) {
 #if defined(__SSE2__)
     if (stream) {
@@ -214,6 +217,7 @@ void transform_objects(Frame &f) {
         vertices += o.n_positions;
         triangles += o.n_triangles;
     }
+    const bool fresh = f.vertices.capacity() < vertices;  // not lent by a workspace that had room
     f.vertices.resize(vertices);
     f.derived_normal.clear();
     for (const Placed &at : f.placed) {
@@ -223,7 +227,7 @@ void transform_objects(Frame &f) {
         face_weighted_normals(f, o, f.derived_normal.data() + at.first_vertex);
     }
     // Vertices are independent: the workers share them out across objects.
-    const bool stream = f.vertices.size() * sizeof(Vertex) > (size_t(16) << 20);
+    const bool stream = !fresh && f.vertices.size() * sizeof(Vertex) > (size_t(16) << 20);
     parallel_for(f.threads, f.vertices.size(), 16384, [&](size_t begin, size_t end) {
         check_cancel(f.scene);
         if (begin == end) return;  // no objects placed: nothing to look up

@@ -231,6 +231,7 @@ void transform_objects(Frame &f) {
     parallel_for(f.threads, f.vertices.size(), 16384, [&](size_t begin, size_t end) {
         check_cancel(f.scene);
         if (begin == end) return;  // no objects placed: nothing to look up
+        if (fresh) populate(&f.vertices[begin], (end - begin) * sizeof(Vertex));  // each worker its own piece
         PlacedCursor<uint32_t> objects(f.placed, &Placed::first_vertex, begin);
         Vertex v;
         for (size_t i = begin; i < end; ++i) {

@@ -325,9 +325,9 @@ def measure(quick: bool, reps: int) -> dict:
     results = {"scenes": [], "scaling": [], "simd": [], "stages": [], "end_to_end": []}
     from bench.server import start_server
     proc, url = start_server("--max-side", "4096", "--max-triangles", "2000000", "--max-body-bytes", str(1 << 30))
-    # One kept-alive connection per client, as a real client would use. The standard
-    # library's client times the server; httpx, in Python throughout, adds its own parsing.
-    conn = http.client.HTTPConnection("127.0.0.1", int(url.rsplit(":", 1)[1]), timeout=120)
+    # Kept-alive connections, as a real client would use. The standard library's client
+    # times the server; httpx, in Python throughout, adds its own parsing.
+    port = int(url.rsplit(":", 1)[1])
     client = httpx.Client(timeout=120)
     cold = {name: cold_starts(original) for name, original in scenes(quick).items()}  # before this process grows
     try:
@@ -369,11 +369,15 @@ def measure(quick: bool, reps: int) -> dict:
             results["simd"].append({"scene": name, "paths": {k: statistics.median(v) for k, v in paths.items()}})
             for form, body in bodies(original).items():
                 for query in ("", "?compression=0") if form == "primitives" else ("",):
+                    # Opened here: the server closes a connection left idle for 5 s.
+                    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
+
                     def post():
                         conn.request("POST", "/render" + query, body=body, headers={"content-type": "application/json"})
                         r = conn.getresponse()
                         data = r.read()
                         assert r.status == 200, data[:300]
+
                     def post_httpx():
                         r = client.post(url + "/render" + query, content=body, headers={"content-type": "application/json"})
                         assert r.status_code == 200, r.text[:300]
@@ -382,6 +386,7 @@ def measure(quick: bool, reps: int) -> dict:
                     for _ in range(reps):  # alternating
                         for send, t in times.items():
                             t.append(_median(send, 1))
+                    conn.close()
                     results["end_to_end"].append({"scene": name, "body": form + (" " + query if query else ""),
                                                   "bytes": len(body), "core": z,
                                                   "post_render": statistics.median(times[post]),
@@ -389,7 +394,6 @@ def measure(quick: bool, reps: int) -> dict:
                 if scene.triangle_count >= 100_000:
                     results["stages"].append({"scene": name, "body": form, "stages": stages(body)})
     finally:
-        conn.close()
         client.close()
         proc.terminate()
         proc.wait(10)

@@ -518,8 +518,9 @@ def main(argv: list[str]) -> int:
             "format's Blinn-Phong lighting into a float color + depth framebuffer, readback included; zraster renders "
             "the loaded Scene to 8-bit RGB on all cores. 'mean abs diff' compares the two images (linear, clamped) "
             "as a check that both drew the same thing. A cold start is a fresh process with Python and numpy up and "
-            "the scene in memory (zraster: the document with base64 arrays; llvmpipe: its vertex arrays), timed "
-            "from importing the renderer to the first frame. Every process runs with OPENBLAS_NUM_THREADS=1: "
+            "the scene in memory (zraster: its document, primitives as they are and mesh arrays in base64; "
+            "llvmpipe: its vertex arrays), timed from importing the renderer to the first frame. Every process "
+            "runs with OPENBLAS_NUM_THREADS=1: "
             "without it numpy's OpenBLAS pool spins for ~0.1 s after numpy starts, on the cores a first render "
             "needs (a fresh 400k render took 75 ms instead of 60).\n\n"
             f"![time against triangles and pixels](images/speed.png)\n\n{text}\n")

@@ -37,11 +37,18 @@ def _render(args) -> int:
               file=sys.stderr)
         return 2
     try:
-        result = zraster.render_result(args.scene, linear=fmt == "exr")
+        scene = zraster.load(args.scene)
+        if fmt == "exr":
+            result = zraster.render_result(scene, linear=True)
+            data = zraster.encode(result.linear, fmt)
+        else:  # 8-bit rows are encoded as they become final, while the core renders the rest
+            with zraster.image.ImageWriter(fmt, scene.width, scene.height) as writer:
+                result = zraster.render_result(scene, on_rows=writer.write)
+                data = writer.finish()
     except zraster.SceneError as e:
         print(f"zraster render: {args.scene}: {e}", file=sys.stderr)
         return 1
-    out.write_bytes(zraster.encode(result.linear if fmt == "exr" else result.image, fmt))
+    out.write_bytes(data)
     if args.stats:
         print(json.dumps(result.stats.as_dict(), indent=2))
     return 0

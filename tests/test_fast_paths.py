@@ -80,8 +80,9 @@ def test_every_simd_path_gives_the_same_bits(seed, specular, projection, samples
 
 def test_a_big_mesh_without_normals_is_the_same_on_any_number_of_threads():
     # Enough vertices that the face-normal sums split between workers and the vertex array
-    # (over 16 MB) is written with streaming stores, indices shuffled so that every block
-    # of faces reaches into every worker's range.
+    # (over 16 MB) is written with streaming stores into a workspace's memory and with plain
+    # ones into fresh memory, indices shuffled so that every block of faces reaches into
+    # every worker's range.
     n = 380
     xs = np.linspace(-1.5, 1.5, n)
     X, Y = np.meshgrid(xs, xs)

@@ -12,7 +12,7 @@ from ._core import CORE_VERSION, CoreError, RenderCancelled
 from .color import SPACES, convert
 from . import image
 from .image import decode, encode
-from .render import Cancel, RenderResult, Stats, render, render_result
+from .render import Cancel, RenderResult, Stats, render, render_encoded, render_result
 from .scene import Limits, Scene, SceneError, SceneTooLarge, load
 
 __version__ = CORE_VERSION  # one version for the package and the core (CMakeLists.txt, pyproject.toml)
@@ -21,10 +21,7 @@ __version__ = CORE_VERSION  # one version for the package and the core (CMakeLis
 def render_png(scene, *, compression: int = image.PNG_COMPRESSION, threads: int = 0) -> bytes:
     """The scene rendered and encoded as PNG by OpenImageIO (compression: zlib level 0 .. 9).
     Rows are encoded as they become final, while the core renders the rest."""
-    scene = load(scene)
-    with image.ImageWriter("png", scene.width, scene.height, compression=compression) as out:
-        render_result(scene, threads=threads, on_rows=out.write)
-        return out.finish()
+    return render_encoded(scene, "png", compression=compression, threads=threads)[0]
 
 
 __all__ = ["CORE_VERSION", "Cancel", "CoreError", "Limits", "RenderCancelled", "RenderResult", "SPACES", "Scene", "SceneError",

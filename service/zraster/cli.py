@@ -29,6 +29,7 @@ def _serve(args) -> int:
 
 def _render(args) -> int:
     import zraster
+    from .render import render_encoded
 
     out = Path(args.output)
     fmt = args.format or SUFFIXES.get(out.suffix.lower())
@@ -41,10 +42,8 @@ def _render(args) -> int:
         if fmt == "exr":
             result = zraster.render_result(scene, linear=True)
             data = zraster.encode(result.linear, fmt)
-        else:  # 8-bit rows are encoded as they become final, while the core renders the rest
-            with zraster.image.ImageWriter(fmt, scene.width, scene.height) as writer:
-                result = zraster.render_result(scene, on_rows=writer.write)
-                data = writer.finish()
+        else:
+            data, result = render_encoded(scene, fmt)
     except zraster.SceneError as e:
         print(f"zraster render: {args.scene}: {e}", file=sys.stderr)
         return 1

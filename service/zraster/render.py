@@ -10,6 +10,7 @@ import numpy as np
 
 from . import _core
 from ._record import Record
+from .image import PNG_COMPRESSION, ImageWriter
 from .scene import Scene, SceneError, load
 
 _PROJECTION = {"perspective": 0, "orthographic": 1}
@@ -209,6 +210,16 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
         raise SceneError(str(e)) from None
     counts = {name: getattr(stats, name) for name in Stats.__slots__ if name != "simd"}
     return RenderResult(image, hdr, z, Stats(**counts, simd=_SIMD_NAME[stats.simd]))
+
+
+def render_encoded(scene, fmt: str = "png", *, compression: int = PNG_COMPRESSION,
+                   threads: int = 0) -> tuple[bytes, RenderResult]:
+    """The scene rendered to an 8-bit PNG or TIFF file's bytes, and the result. Rows are
+    encoded by OpenImageIO as they become final, while the core renders the rest."""
+    scene = load(scene)
+    with ImageWriter(fmt, scene.width, scene.height, compression=compression) as out:
+        result = render_result(scene, threads=threads, on_rows=out.write)
+        return out.finish(), result
 
 
 def render(scene, *, threads: int = 0, cancel: Cancel | None = None) -> np.ndarray:

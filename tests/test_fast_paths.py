@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import gc
 import json
 import os
 import re
@@ -279,7 +280,10 @@ def test_the_fast_json_path_takes_the_big_arrays_of_a_real_scene():
     np.testing.assert_array_equal(found[0][2], positions)  # repr round-trips: the same doubles
     np.testing.assert_array_equal(found[1][2], triangles)
     scene = zraster.load(text.replace(b'"objects"', b'"width": 64, "height": 48, "objects"') + b" " * (1 << 16))
+    del found, text
+    gc.collect()  # the arrays keep the memory they were parsed into mapped
     np.testing.assert_array_equal(scene.objects[0].positions, positions)
+    np.testing.assert_array_equal(scene.objects[0].triangles, triangles)
 
 
 @st.composite

@@ -171,10 +171,24 @@ FAST_JSON_BYTES = 1 << 16
 _MIN_ROWS = 64
 
 
+def _value_slots(count: int) -> np.ndarray:
+    """count uint64 slots of fresh memory in 4 KiB pages. Not np.empty: numpy asks the kernel
+    for transparent huge pages for any array over 4 MB, and this VM faults them in slowly: a
+    33 MB body of JSON lists touched ten of them per load, and its POST /render took 150 ms
+    instead of 183 (four alternating pairs of servers, medians of 9 requests). Only touched
+    pages are ever resident: the slots are a reservation, ~1/7 of it filled."""
+    import mmap
+
+    memory = mmap.mmap(-1, 8 * count)
+    if hasattr(mmap, "MADV_NOHUGEPAGE"):  # Linux; elsewhere the kernel's default stands
+        memory.madvise(mmap.MADV_NOHUGEPAGE)
+    return np.frombuffer(memory, dtype=np.uint64)  # keeps the mapping alive, as do its views
+
+
 def _number_rows(text: bytes) -> list[tuple[int, int, np.ndarray]]:
     """(begin, end, array) of every [[n, n, n], ...] array of at least _MIN_ROWS rows."""
     ffi, lib = _core.ffi, _core.lib
-    values = np.empty(len(text) // 2 + 1, dtype=np.uint64)  # an array's values start at slot begin / 2 or before
+    values = _value_slots(len(text) // 2 + 1)  # an array's values start at slot begin / 2 or before
     capacity = len(text) // (8 * _MIN_ROWS) + 1
     found = ffi.new("zr_json_rows[]", capacity)
     count, err = ffi.new("uint64_t *"), ffi.new("zr_error *")

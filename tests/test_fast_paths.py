@@ -182,14 +182,36 @@ def test_a_workspace_serves_one_render_at_a_time():
 
 # ---- scenes read fast ---------------------------------------------------------
 
-@pytest.mark.parametrize("radius", [1.0, 0.2, 0.37, 3.3e5, 1e-3])
-def test_a_scaled_unit_sphere_is_the_cores_sphere_bit_for_bit(radius):
-    from zraster.scene import primitive_mesh, sphere_mesh
-    direct = primitive_mesh(1, (radius, 40.0, 26.0))
-    scaled = sphere_mesh(1, (radius, 40.0, 26.0), {})
-    for a, b in zip(direct, scaled):
-        assert a.dtype == b.dtype
-        np.testing.assert_array_equal(a, b)
+@pytest.mark.parametrize("radius", [1.0, 0.2, 0.37, 3.3e5, 1e-3, 1e-120, 1e120])
+def test_every_sphere_is_the_cores_unit_sphere_placed_by_its_radius(radius):
+    """Spheres share one mesh, the core's unit sphere, with the radius in the model matrix;
+    where radius^3 would take the matrix out of what can be inverted, the positions are the
+    core's own sphere of that radius instead. Either way the world has the same vertices."""
+    from zraster.scene import primitive_mesh
+    transform = {"translate": [1, 2, 3], "rotate_deg": [10, 20, 30], "scale": [1, 2, 0.5]}
+    sphere = {"primitive": {"type": "sphere", "radius": radius, "segments": 40, "rings": 26}, "transform": transform}
+    triangle = {"mesh": {"positions": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "triangles": [[0, 1, 2]]}, "transform": transform}
+    loaded, plain = zraster.load({"objects": [sphere, sphere, triangle]}).objects[1:]
+    unit, core = primitive_mesh(1, (1.0, 40.0, 26.0)), primitive_mesh(1, (radius, 40.0, 26.0))
+    np.testing.assert_array_equal(loaded.triangles, unit[1])
+    np.testing.assert_array_equal(loaded.normals, unit[2])
+    if 1e-90 < radius < 1e90:
+        np.testing.assert_array_equal(loaded.positions, unit[0])
+        np.testing.assert_array_equal(loaded.matrix[:3, :3], plain.matrix[:3, :3] * radius)
+        np.testing.assert_array_equal(loaded.matrix[:, 3], plain.matrix[:, 3])
+    else:
+        np.testing.assert_array_equal(loaded.positions, core[0])
+        np.testing.assert_array_equal(loaded.matrix, plain.matrix)
+    world = loaded.positions @ loaded.matrix[:3, :3].T + loaded.matrix[:3, 3]
+    np.testing.assert_allclose(world, core[0] @ plain.matrix[:3, :3].T + plain.matrix[:3, 3],
+                               rtol=1e-14, atol=1e-14 * max(1.0, radius))
+
+
+def test_spheres_of_every_radius_share_one_mesh():
+    doc = {"objects": [{"primitive": {"type": "sphere", "radius": r}} for r in (0.5, 1.0, 2.0)]}
+    a, b, c = zraster.load(doc).objects
+    assert a.positions is b.positions is c.positions and a.normals is b.normals
+    assert [o.matrix[0, 0] for o in (a, b, c)] == [0.5, 1.0, 2.0]
 
 
 # Number literals as a client may write them: ones the core reads as Python does ...

@@ -175,10 +175,10 @@ _MIN_ROWS = 64
 
 def _value_slots(count: int) -> np.ndarray:
     """count uint64 slots of fresh memory in 4 KiB pages. Not np.empty: numpy asks the kernel
-    for transparent huge pages for any array over 4 MB, and this VM faults them in slowly: a
-    33 MB body of JSON lists touched ten of them per load, and its POST /render took 150 ms
-    instead of 183 (four alternating pairs of servers, medians of 9 requests). Only touched
-    pages are ever resident: the slots are a reservation, ~1/7 of it filled."""
+    for transparent huge pages for any array over 4 MB, and for these slots, a reservation
+    of which only what the values fill is touched (~1/7 for JSON lists), that cost here:
+    ten huge-page faults per load of a 33 MB lists body, whose POST /render took 183 ms
+    instead of 150 (four alternating pairs of servers, medians of 9 requests)."""
     import mmap
 
     memory = mmap.mmap(-1, 8 * count)

@@ -277,12 +277,40 @@ def bodies(original: dict) -> dict:
     return out
 
 
+LOAD_PEAK = """
+import sys
+import zraster
+def peak():  # bytes of the process's peak resident memory
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmHWM:")) * 1024
+body = open(sys.argv[1], "rb").read()
+zraster.load(b'{"width": 8, "height": 8}' + b" " * (1 << 16))  # the fast path's first use, untimed
+before = peak()
+scene = zraster.load(body)
+print(peak() - before)
+"""
+
+
+def _load_peak_growth(body: bytes) -> int | None:
+    """How much loading the body raises a fresh process's peak resident memory (Linux)."""
+    if not os.path.exists("/proc/self/status"):
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "body.json")
+        with open(path, "wb") as f:
+            f.write(body)
+        out = subprocess.run([sys.executable, "-c", LOAD_PEAK, path], capture_output=True, text=True, check=True)
+    return int(out.stdout.strip().splitlines()[-1])
+
+
 def stages(body: bytes) -> dict:
     """Seconds and memory per stage of a render, in process: parse + validate, the core's
     stages (from its stats), PNG encoding. Times are medians of 5 runs without tracing
-    (tracemalloc slows Python several times); memory comes from one more, traced run: what
-    each Python stage allocated beyond what it started with, at its peak, and what the
-    core's arrays held (stats.memory_*)."""
+    (tracemalloc slows Python several times). Memory: for parse + validate, how much the
+    peak resident memory of a fresh process grows while it loads the body (every page
+    touched, memory maps included, which tracemalloc does not see); for encoding, what one
+    more, traced run allocated beyond what it started with, at its peak; for the core,
+    what its arrays held (stats.memory_*)."""
     import tracemalloc
 
     def timed(f):
@@ -307,8 +335,8 @@ def stages(body: bytes) -> dict:
         runs.append((parse, s.seconds_setup, s.seconds_cull_clip, s.seconds_raster, s.seconds_shade,
                      s.seconds_resolve, encode, serial, overlapped))
     parse, setup, cull, raster, shade, resolve, encode, serial, overlapped = (statistics.median(c) for c in zip(*runs))
+    parse_mb = _load_peak_growth(body)
     tracemalloc.start()
-    parse_mb = traced(lambda: zraster.load(body))
     encode_mb = traced(lambda: zraster.encode(result.image, "png"))
     tracemalloc.stop()
     return {"parse + validate": (parse, parse_mb), "transform": (setup, None),
@@ -465,9 +493,10 @@ def report(r: dict) -> str:
         lines.append(f"| {s['scene']} | {s['body']} | {s['bytes'] / 1e6:.1f} | {s['post_render'] * 1e3:.0f} | "
                      f"{s['post_render_httpx'] * 1e3:.0f} | {s['core'] * 1e3:.1f} | {s['post_render'] / s['core']:.2f} |")
     for s in r["stages"]:
-        lines += ["", f"Stages of {s['scene']}, sent as {s['body']} (in process, medians of 5 renders; Python memory is what "
-                      "tracemalloc sees allocated, address space included: the fast JSON path reserves 8 bytes per 2 "
-                      "bytes of text and touches only what it fills; OpenImageIO's own buffers are not seen):", "",
+        lines += ["", f"Stages of {s['scene']}, sent as {s['body']} (in process, medians of 5 renders; memory of parse + validate: "
+                      "how much loading the body raises a fresh process's peak resident memory, the scene's arrays "
+                      "included (the fast JSON path reserves 8 bytes per 2 bytes of text and touches only what the "
+                      "values fill); of encoding: what tracemalloc sees Python allocate, not OpenImageIO's own buffers):", "",
                   "| stage | ms | memory MB |", "| --- | ---: | ---: |"]
         lines += [f"| {stage} | {sec * 1e3:.1f} | {_mb(mem)} |" for stage, (sec, mem) in s["stages"].items()]
     lines += ["", f"Peak resident memory of the benchmark process: {r['peak_rss_mb']:.0f} MB.",

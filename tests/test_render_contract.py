@@ -194,6 +194,34 @@ def test_edge_on_triangles_are_never_drawn():
     assert not covered(r.image).any()
 
 
+def scaled_world(k, projection):
+    """A sphere and a cube, two lights and the camera, every length times 2^k."""
+    s = 2.0 ** k
+    return {"width": 96, "height": 64, "ambient": 0.1,
+            "camera": {"projection": projection, "eye": [0.3 * s, 0.2 * s, 3 * s], "target": [0, 0.1 * s, 0],
+                       "near": s / 8, "far": 16 * s, "ortho_height": 3 * s},
+            "lights": [{"type": "directional", "direction": [-1, -1, -1]},
+                       {"type": "point", "position": [2 * s, 3 * s, 4 * s], "intensity": 0.5}],
+            "objects": [{"primitive": {"type": "sphere", "radius": s, "segments": 24, "rings": 12},
+                         "material": {"ks": 0.5, "color": [0.9, 0.3, 0.2]}},
+                        {"primitive": {"type": "cube", "size": s},
+                         "transform": {"translate": [1.2 * s, 0, -0.5 * s], "rotate_deg": [10, 30, 0]}}]}
+
+
+@pytest.mark.parametrize("projection", ["perspective", "orthographic"])
+def test_a_world_scaled_by_a_power_of_two_renders_the_same_image_from_1e_minus_153_to_1e153(projection):
+    # Scaling by 2^k is exact, and the lighting sees only directions: the same bits, the
+    # depth 2^k times as far. The lecture's C, a product of three clip coordinates, alone
+    # would leave the doubles' range beyond 2^±341 and call every face edge-on.
+    base = zraster.render_result(scaled_world(0, projection), depth=True)
+    assert covered(base.image).sum() > 1000
+    for k in (-510, -341, -64, -1, 1, 7, 64, 341, 510):
+        r = zraster.render_result(scaled_world(k, projection), depth=True)
+        np.testing.assert_array_equal(r.image, base.image, err_msg=f"2^{k}")
+        np.testing.assert_array_equal(r.depth, base.depth * 2.0 ** k, err_msg=f"2^{k}")
+        assert r.stats.triangles_edge_on == base.stats.triangles_edge_on == 0
+
+
 # ---- clipping and depth -----------------------------------------------------------
 
 def test_triangle_crossing_the_near_plane_renders_without_wrap_around():

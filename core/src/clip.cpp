@@ -22,12 +22,28 @@ unsigned outcode(const dvec4 &c, double guard) {
 
 namespace {
 
+double determinant_xyw(const dvec3 &a, const dvec3 &b, const dvec3 &c) {
+    return a.x * (b.y * c.z - c.y * b.z) - a.y * (b.x * c.z - c.x * b.z) + a.z * (b.x * c.y - c.x * b.y);
+}
+
+// Each vertex scaled by the power of two that brings its largest coordinate near 1: exact,
+// and it leaves the sign alone, as (x, y, w) and s (x, y, w) are the same point for s > 0.
+dvec3 unit_scaled(const Vertex &v) {
+    const double m = std::max({std::fabs(v.cx), std::fabs(v.cy), std::fabs(v.cw)});
+    if (!(m > 0) || !std::isfinite(m)) return dvec3(v.cx, v.cy, v.cw);
+    const int e = -std::ilogb(m);
+    return dvec3(std::scalbn(v.cx, e), std::scalbn(v.cy, e), std::scalbn(v.cw, e));
+}
+
 // det[x y w] of the clip-space vertices: > 0 is counter-clockwise in NDC, a front
 // face. It is the lecture's C of the face plane in viewing coordinates, up to a
 // positive factor, and keeps its meaning for triangles that cross the near plane.
 double facing_determinant(const Vertex &a, const Vertex &b, const Vertex &c) {
-    return a.cx * (b.cy * c.cw - c.cy * b.cw) - a.cy * (b.cx * c.cw - c.cx * b.cw) +
-           a.cw * (b.cx * c.cy - c.cx * b.cy);
+    const double det = determinant_xyw(dvec3(a.cx, a.cy, a.cw), dvec3(b.cx, b.cy, b.cw), dvec3(c.cx, c.cy, c.cw));
+    if (det != 0 && std::isfinite(det)) return det;
+    // A product of three coordinates leaves the doubles' range for scenes beyond ~1e±100
+    // units: the same product of the rescaled vertices has the same sign.
+    return determinant_xyw(unit_scaled(a), unit_scaled(b), unit_scaled(c));
 }
 
 // Signed distance of a clip-space point to a clipping plane (inside >= 0).

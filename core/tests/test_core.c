@@ -376,6 +376,38 @@ static void test_sphere_counts(void) {
     CHECK(np == 2 + 3 * 8 && nt == 2 * 8 + 2 * 2 * 8);
 }
 
+/* The quad seen in perspective, every length times 2^k: the same pixels. The facing
+   determinant multiplies three clip coordinates, which at 2^-400 underflows. */
+static uint64_t perspective_quad_samples(int k, uint64_t *edge_on) {
+    double positions[12];
+    for (int i = 0; i < 12; ++i) positions[i] = ldexp(quad_positions[i], k);
+    zr_object object;
+    zr_scene s = quad_scene(&object, 24, 24);
+    object.positions = positions;
+    s.camera.projection = ZR_PERSPECTIVE;
+    s.camera.fov_y_deg = 60;
+    s.camera.eye[2] = ldexp(5, k);
+    s.camera.near_plane = ldexp(0.1, k);
+    s.camera.far_plane = ldexp(100, k);
+    uint8_t rgb[24 * 24 * 3];
+    zr_target target = {rgb, NULL, NULL};
+    zr_stats stats;
+    zr_error err;
+    CHECK(zr_render(&s, &target, &stats, &err) == ZR_OK);
+    *edge_on = stats.triangles_edge_on;
+    return stats.samples_shaded;
+}
+
+static void test_tiny_and_huge_worlds_render_alike(void) {
+    uint64_t edge_on = 1;
+    const uint64_t unit = perspective_quad_samples(0, &edge_on);
+    CHECK(unit > 0 && edge_on == 0);
+    for (int k = -480; k <= 480; k += 160) {
+        CHECK(perspective_quad_samples(k, &edge_on) == unit);
+        CHECK(edge_on == 0);
+    }
+}
+
 int main(void) {
     test_struct_sizes();
     test_quad_covers_every_pixel_once();
@@ -390,6 +422,7 @@ int main(void) {
     test_convert_white_to_yiq();
     test_the_first_bad_row_of_a_batch_is_reported();
     test_sphere_counts();
+    test_tiny_and_huge_worlds_render_alike();
     if (failures) fprintf(stderr, "%d check(s) failed\n", failures);
     else printf("core tests passed\n");
     return failures ? 1 : 0;

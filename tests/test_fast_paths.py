@@ -191,6 +191,7 @@ def test_every_sphere_is_the_cores_unit_sphere_placed_by_its_radius(radius):
     transform = {"translate": [1, 2, 3], "rotate_deg": [10, 20, 30], "scale": [1, 2, 0.5]}
     sphere = {"primitive": {"type": "sphere", "radius": radius, "segments": 40, "rings": 26}, "transform": transform}
     triangle = {"mesh": {"positions": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "triangles": [[0, 1, 2]]}, "transform": transform}
+    # the second sphere, from the mesh the first one built, and a mesh under the same transform
     loaded, plain = zraster.load({"objects": [sphere, sphere, triangle]}).objects[1:]
     unit, core = primitive_mesh(1, (1.0, 40.0, 26.0)), primitive_mesh(1, (radius, 40.0, 26.0))
     np.testing.assert_array_equal(loaded.triangles, unit[1])

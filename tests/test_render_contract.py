@@ -222,6 +222,33 @@ def test_a_world_scaled_by_a_power_of_two_renders_the_same_image_from_1e_minus_1
         assert r.stats.triangles_edge_on == base.stats.triangles_edge_on == 0
 
 
+def moved_world(offset):
+    """The same sphere, cube, lights and camera, all moved by (offset, offset, offset)."""
+    o = float(offset)
+    return {"width": 160, "height": 120, "ambient": 0.1,
+            "camera": {"eye": [0.3 + o, 0.2 + o, 3 + o], "target": [o, 0.1 + o, o], "near": 0.1, "far": 20},
+            "lights": [{"type": "directional", "direction": [-1, -1, -1]},
+                       {"type": "point", "position": [2 + o, 3 + o, 4 + o], "intensity": 0.5}],
+            "objects": [{"primitive": {"type": "sphere", "radius": 1, "segments": 48, "rings": 24},
+                         "transform": {"translate": [o, o, o]}, "material": {"ks": 0.5, "color": [0.9, 0.3, 0.2]}},
+                        {"primitive": {"type": "cube", "size": 1},
+                         "transform": {"translate": [1.2 + o, o, -0.5 + o], "rotate_deg": [10, 30, 0]}}]}
+
+
+def test_a_world_far_from_the_origin_renders_as_it_does_at_the_origin():
+    # Map or CAD coordinates: a scene a million units out draws the same pixels, and one a
+    # billion out (doubles keep ~1e-7 of a unit there) nearly so, its depth to ~1e-5.
+    base = zraster.render_result(moved_world(0), depth=True)
+    assert covered(base.image).sum() > 5000
+    for offset in (1e3, 1e6):
+        np.testing.assert_array_equal(zraster.render_result(moved_world(offset)).image, base.image, err_msg=f"{offset}")
+    far = zraster.render_result(moved_world(1e9), depth=True)
+    assert (far.image != base.image).any(axis=-1).mean() < 0.005
+    np.testing.assert_array_equal(np.isfinite(far.depth), np.isfinite(base.depth))
+    drawn = np.isfinite(base.depth)
+    np.testing.assert_allclose(far.depth[drawn], base.depth[drawn], rtol=1e-5)
+
+
 # ---- clipping and depth -----------------------------------------------------------
 
 def test_triangle_crossing_the_near_plane_renders_without_wrap_around():

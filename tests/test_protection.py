@@ -50,6 +50,43 @@ def test_cancel_from_another_thread_stops_a_running_render():
     np.testing.assert_array_equal(zraster.render(scene, cancel=zraster.Cancel()), full.image)
 
 
+# A scene that takes long to read, not to render: many objects of one triangle each.
+MANY_SMALL = {"width": 32, "height": 32,
+              "objects": [{"mesh": {"positions": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "triangles": [[0, 1, 2]]}}] * 30_000}
+
+
+def test_a_cancel_stops_reading_a_scene_of_many_objects():
+    body = json.dumps(MANY_SMALL).encode()
+    start = time.perf_counter()
+    assert len(zraster.load(body).objects) == 30_000
+    full = time.perf_counter() - start
+    cancel = zraster.Cancel()
+    threading.Timer(full / 10, cancel.set).start()
+    start = time.perf_counter()
+    with pytest.raises(zraster.RenderCancelled, match="reading the scene"):
+        zraster.load(body, cancel=cancel)
+    stopped = time.perf_counter() - start
+    print(f"\nfull read {full:.3f} s, cancelled after {stopped:.3f} s")
+    assert stopped < full * 0.7  # the JSON text itself is parsed at once, then a thousand objects at most
+
+
+def test_service_time_budget_covers_reading_the_scene():
+    body, json_type = json.dumps(MANY_SMALL), {"content-type": "application/json"}
+    with TestClient(create_app(Settings())) as client:
+        start = time.perf_counter()
+        assert client.post("/render", content=body, headers=json_type).status_code == 200
+        full = time.perf_counter() - start
+    budget_ms = max(1, int(full * 100))  # a tenth of the whole request
+    with TestClient(create_app(Settings(render_timeout_ms=budget_ms, max_concurrent_renders=1))) as client:
+        start = time.perf_counter()
+        r = client.post("/render", content=body, headers=json_type)
+        stopped = time.perf_counter() - start
+        assert r.status_code == 504 and r.json()["error"] == "render_timeout"
+        assert f"{budget_ms} ms" in r.json()["message"] and "reading" in r.json()["message"]
+        assert stopped < full * 0.7
+        assert client.post("/render", json={"width": 8, "height": 8}).status_code == 200  # the slot came back
+
+
 def test_service_time_budget_is_a_504():
     with TestClient(create_app(Settings(render_timeout_ms=1))) as client:
         r = client.post("/render", json=HEAVY)

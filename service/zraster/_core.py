@@ -48,7 +48,7 @@ class CoreError(RuntimeError):
 
 
 class RenderCancelled(RuntimeError):
-    """A render stopped because its Cancel was set."""
+    """A render, or the reading of its scene, stopped because its Cancel was set."""
 
 
 def check(status: int, err) -> None:

@@ -44,7 +44,7 @@ class Settings:
     max_samples: int = 4096 * 4096  # width * height * render.samples
     max_triangles: int = 4_000_000
     render_threads: int = 0  # the core's workers per render; 0 = one per core
-    render_timeout_ms: int = 60_000  # a render running longer is cancelled in the core: 504
+    render_timeout_ms: int = 60_000  # reading + rendering a scene for longer is stopped: 504
     max_concurrent_renders: int = max(1, os.cpu_count() or 1)  # each uses every core already
     queue_wait_ms: int = 10_000  # how long a request waits for a render slot before a 503
 
@@ -218,7 +218,7 @@ ERRORS = {status: {"description": text, "content": {"application/json": {"schema
                                (422, "The request breaks the format; field names the culprit"))}
 RENDER_ERRORS = {**ERRORS, **{status: {"description": text, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}}}
                               for status, text in ((503, "Every render slot is busy: retry after Retry-After seconds"),
-                                                   (504, "The render exceeded the time budget and was stopped"))}}
+                                                   (504, "Reading and rendering the scene exceeded the time budget and were stopped"))}}
 
 
 def _reuse_freed_memory() -> None:
@@ -268,15 +268,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             slots.release()
 
-    def budgeted_render(scene, request: Request, cancel: Cancel, **options):
+    @contextmanager
+    def time_budget(request: Request, cancel: Cancel):
+        """Reading the scene and rendering it, stopped when together they outrun the budget."""
         timer = threading.Timer(settings.render_timeout_ms / 1000, cancel.set)
         timer.start()
         try:
-            return render_result(scene, cancel=cancel, threads=min(settings.render_threads, 256), **options)
+            yield
         except RenderCancelled:
             if getattr(request.state, "client_gone", False):  # nobody is listening: stop, say so in the log
                 raise ApiError(499, "client_gone", "the client closed the connection; the render was stopped") from None
-            raise ApiError(504, "render_timeout", f"the render took longer than the budget of "
+            raise ApiError(504, "render_timeout", f"reading and rendering the scene took longer than the budget of "
                                                   f"{settings.render_timeout_ms} ms and was stopped") from None
         finally:
             timer.cancel()
@@ -318,13 +320,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         body, files, cancel = watched
         if aov == "depth" and format == "tiff":
             raise ApiError(422, "invalid_request", "query.aov: depth is written as exr or png, not tiff", "query.aov")
-        with render_slot():
+        threads = min(settings.render_threads, 256)
+        with render_slot(), time_budget(request, cancel):
             start = time.perf_counter()
-            scene = load(body, settings.limits(), files=files)
+            scene = load(body, settings.limits(), files=files, cancel=cancel)
             parsed = time.perf_counter()
             if format == "exr" or aov == "depth":
-                result = budgeted_render(scene, request, cancel, linear=format == "exr" and aov != "depth",
-                                         depth=aov == "depth", debug_faces=aov == "faces")
+                result = render_result(scene, cancel=cancel, threads=threads, linear=format == "exr" and aov != "depth",
+                                       depth=aov == "depth", debug_faces=aov == "faces")
                 rendered = time.perf_counter()
                 if aov == "depth":
                     pixels = (result.depth.astype(np.float32) if format == "exr"
@@ -334,7 +337,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 data = encode(pixels, format, compression=compression)
             else:  # 8-bit rows are encoded as they become final, while the core renders the rest
                 with ImageWriter(format, scene.width, scene.height, compression=compression) as out:
-                    result = budgeted_render(scene, request, cancel, debug_faces=aov == "faces", on_rows=out.write)
+                    result = render_result(scene, cancel=cancel, threads=threads, debug_faces=aov == "faces",
+                                           on_rows=out.write)
                     rendered = time.perf_counter()
                     data = out.finish()
             encoded = time.perf_counter() - rendered

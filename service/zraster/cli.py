@@ -132,7 +132,7 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--max-triangles", type=int, help="most triangles in a scene (ZRASTER_MAX_TRIANGLES)")
     s.add_argument("--render-threads", type=int,
                    help="core workers per render, 0 = one per core (ZRASTER_RENDER_THREADS)")
-    s.add_argument("--render-timeout-ms", type=int, help="cancel renders running longer: 504 (ZRASTER_RENDER_TIMEOUT_MS)")
+    s.add_argument("--render-timeout-ms", type=int, help="stop reading + rendering a scene that runs longer: 504 (ZRASTER_RENDER_TIMEOUT_MS)")
     s.add_argument("--max-concurrent-renders", type=int, help="renders in flight at once (ZRASTER_MAX_CONCURRENT_RENDERS)")
     s.add_argument("--queue-wait-ms", type=int, help="wait for a render slot before a 503 (ZRASTER_QUEUE_WAIT_MS)")
     s.set_defaults(run=_serve)

@@ -43,8 +43,9 @@ class Stats(Record):
 
 
 class Cancel:
-    """Set it from any thread to stop a render that was given it; the render raises
-    RenderCancelled within one band of rows or a few thousand triangles."""
+    """Set it from any thread to stop a render, or the reading of a scene (load), that was
+    given it: it raises RenderCancelled within one band of rows, a few thousand triangles
+    or a thousand objects."""
 
     def __init__(self):
         self._flag = _core.ffi.new("int32_t *")
@@ -170,7 +171,7 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
         raise ValueError(f"simd: expected one of {', '.join(SIMD)}, got {simd!r}")
     if on_rows is not None and not callable(on_rows):
         raise ValueError(f"on_rows: expected a callable or None, got {on_rows!r}")
-    scene = load(scene)
+    scene = load(scene, cancel=cancel)
     ffi, lib = _core.ffi, _core.lib
     keep: list = []
     packed = _pack(scene, keep, threads, cancel, debug_faces, simd)

@@ -303,11 +303,14 @@ def parse_scene_json(text: str | bytes) -> Any:
 MESH_FILE_TYPES = ("obj", "stl", "ply", "glb")
 
 
-def load(doc: Any, limits: Limits | None = None, files: Mapping[str, bytes] | None = None) -> Scene:
+def load(doc: Any, limits: Limits | None = None, files: Mapping[str, bytes] | None = None, *,
+         cancel=None) -> Scene:
     """Validate a scene document once and convert it for the core.
 
     A mesh may be {"file": NAME}: NAME is looked up in files (the parts of a multipart
     request), or, for a scene read from a path, relative to that file's folder.
+    cancel: a zraster.Cancel; once it is set, reading stops with RenderCancelled within a
+    thousand objects (the JSON text itself is parsed at once).
     """
     if isinstance(doc, Scene):
         return doc
@@ -333,7 +336,7 @@ def load(doc: Any, limits: Limits | None = None, files: Mapping[str, bytes] | No
             needles = ("true", "false") if isinstance(text, str) else (b"true", b"false")
             may_hold_booleans = any(n in text for n in needles)
         doc = parse_scene_json(text)
-    return _Reader(may_hold_booleans, limits or Limits(), {} if files is None else files).scene(doc)
+    return _Reader(may_hold_booleans, limits or Limits(), {} if files is None else files, cancel).scene(doc)
 
 
 class _Folder(Mapping):
@@ -384,11 +387,16 @@ def _kind(value: Any) -> str:
 class _Reader:
     """Walks one document; every check says where it failed."""
 
-    def __init__(self, may_hold_booleans: bool, limits: Limits, files: Mapping[str, bytes]):
+    def __init__(self, may_hold_booleans: bool, limits: Limits, files: Mapping[str, bytes], cancel=None):
         self.may_hold_booleans = may_hold_booleans
         self.limits = limits
         self.files = files
+        self.cancel = cancel
         self.triangles = 0
+
+    def check_cancel(self) -> None:
+        if self.cancel is not None and self.cancel.is_set:
+            raise _core.RenderCancelled("reading the scene was stopped: its Cancel was set")
 
     def count_triangles(self, n: int, path: str) -> None:
         self.triangles += n
@@ -565,9 +573,17 @@ class _Reader:
             camera=self.camera(d.get("camera", {})),
             ambient=self.rgb(d.get("ambient", 0), "ambient", scalar=True),
             lights=tuple(self.light(l, f"lights[{i}]") for i, l in enumerate(lights)),
-            objects=tuple(self.object(o, f"objects[{i}]", primitives) for i, o in enumerate(objects)),
+            objects=self.objects(objects, primitives),
             render=render,
         )
+
+    def objects(self, objects: list, primitives: dict) -> tuple[Object, ...]:
+        out = []
+        for i, o in enumerate(objects):
+            if i % 1024 == 0:  # a scene of a million small objects takes half a minute to read
+                self.check_cancel()
+            out.append(self.object(o, f"objects[{i}]", primitives))
+        return tuple(out)
 
     def check_size(self, width: int, height: int, samples: int) -> None:
         side = self.limits.max_side

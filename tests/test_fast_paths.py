@@ -309,6 +309,14 @@ def test_the_fast_json_path_takes_the_big_arrays_of_a_real_scene():
     np.testing.assert_array_equal(scene.objects[0].triangles, triangles)
 
 
+def test_value_slots_that_cannot_be_mapped_are_a_memory_error():
+    from zraster.scene import _value_slots
+    with pytest.raises(MemoryError, match="cannot map"):  # the service answers it with a 503
+        _value_slots(1 << 58)
+    slots = _value_slots(1000)
+    assert slots.shape == (1000,) and slots.dtype == np.uint64 and slots.flags.writeable
+
+
 @st.composite
 def base64_values(draw):
     """A "base64" value as JSON text: mostly big and canonical, or spoiled in a way the

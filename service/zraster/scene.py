@@ -181,7 +181,10 @@ def _value_slots(count: int) -> np.ndarray:
     instead of 150 (four alternating pairs of servers, medians of 9 requests)."""
     import mmap
 
-    memory = mmap.mmap(-1, 8 * count)
+    try:
+        memory = mmap.mmap(-1, 8 * count)
+    except OSError as e:  # ENOMEM: what np.empty would raise as MemoryError (the service's 503)
+        raise MemoryError(f"cannot map {8 * count} bytes for the values of the scene's JSON arrays: {e.strerror}") from None
     if hasattr(mmap, "MADV_NOHUGEPAGE"):  # Linux; elsewhere the kernel's default stands
         memory.madvise(mmap.MADV_NOHUGEPAGE)
     return np.frombuffer(memory, dtype=np.uint64)  # keeps the mapping alive, as do its views
@@ -655,7 +658,8 @@ class _Reader:
         if "mesh" in d:
             positions, triangles, normals = self.mesh(d["mesh"], f"{path}.mesh")
         else:
-            (positions, triangles, normals), radius = self.primitive(d["primitive"], f"{path}.primitive", primitives)
+            mesh, radius = self.primitive(d["primitive"], f"{path}.primitive", primitives)
+            positions, triangles, normals = mesh
         matrix = self.transform(d.get("transform", {}), f"{path}.transform")
         if radius is not None:
             positions, matrix = placed_sphere(positions, normals, matrix, radius)

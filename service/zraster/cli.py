@@ -29,7 +29,6 @@ def _serve(args) -> int:
 
 def _render(args) -> int:
     import zraster
-    from .render import render_encoded
 
     out = Path(args.output)
     fmt = args.format or SUFFIXES.get(out.suffix.lower())
@@ -43,7 +42,7 @@ def _render(args) -> int:
             result = zraster.render_result(scene, linear=True)
             data = zraster.encode(result.linear, fmt)
         else:
-            data, result = render_encoded(scene, fmt)
+            data, result = zraster.render_encoded(scene, fmt)
     except zraster.SceneError as e:
         print(f"zraster render: {args.scene}: {e}", file=sys.stderr)
         return 1

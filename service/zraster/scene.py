@@ -843,9 +843,9 @@ def placed_sphere(positions: np.ndarray, normals: np.ndarray, matrix: np.ndarray
     """(positions, matrix) of a sphere of this radius from the unit sphere: the radius goes
     into the model matrix, so every sphere of a scene shares one mesh; 200 spheres of
     different radii load in 3.9 ms instead of 5.4 in a fresh process (medians of 10
-    alternating), where each had its own positions. Where radius^3 * det would leave the doubles' safe range, the normal
-    matrix could not be inverted: the positions are scaled instead, radius times the unit
-    normal, as the core builds its sphere."""
+    alternating), where each had its own positions. Where radius^3 * det would leave the
+    doubles' safe range, the normal matrix could not be inverted: the positions are scaled
+    instead, radius times the unit normal, as the core builds its sphere."""
     folded = matrix.copy()
     folded[:3, :3] *= radius
     if 1e-290 < abs(_det3(folded[:3, :3].tolist())) < 1e290:

@@ -193,13 +193,15 @@ def _median(f, reps: int) -> float:
 
 
 # A cold start in a fresh process, from the same point for both: Python and numpy are up
-# and the scene is in memory, as zraster's document (base64 arrays, so that JSON number
-# parsing is not counted) or as llvmpipe's arrays. Timed: importing the renderer, then
-# setting up and drawing one frame.
+# and the scene is in memory, as arrays: zraster's document holding numpy arrays (as a
+# caller of the Python bindings has them), llvmpipe's vertex arrays. Timed: importing the
+# renderer, then setting up and drawing one frame. zraster is also timed from the document
+# with its arrays in base64, whose decoding it then pays and llvmpipe never does.
 COLD_ZRASTER = """
-import json, sys, time
+import pickle, sys, time
 import numpy as np
-doc = json.load(open(sys.argv[1]))
+with open(sys.argv[1], "rb") as f:
+    doc = pickle.load(f)
 t = time.perf_counter()
 import zraster
 zraster.render(doc)
@@ -224,18 +226,24 @@ def _cold(code: str, path: str) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def cold_starts(original: dict) -> tuple[float, float]:
-    """Medians of 5 cold first frames of zraster and of llvmpipe, alternating."""
+def cold_starts(original: dict) -> tuple[float, float, float]:
+    """Medians of 5 cold first frames of zraster from arrays, of zraster from base64 and of
+    llvmpipe, alternating."""
+    import pickle
+
     with tempfile.TemporaryDirectory() as tmp:
-        scene, arrays = os.path.join(tmp, "scene.json"), os.path.join(tmp, "gl.npz")
-        with open(scene, "w") as f:
-            json.dump(_jsonable(original, binary=True), f)
-        np.savez(arrays, **gl_inputs(_jsonable(original)))
-        z, g = [], []
+        arrays, base64, gl = (os.path.join(tmp, name) for name in ("scene.pickle", "scene-base64.pickle", "gl.npz"))
+        with open(arrays, "wb") as f:
+            pickle.dump(original, f)
+        with open(base64, "wb") as f:
+            pickle.dump(_jsonable(original, binary=True), f)
+        np.savez(gl, **gl_inputs(_jsonable(original)))
+        z, b, g = [], [], []
         for _ in range(5):
-            z.append(_cold(COLD_ZRASTER, scene))
-            g.append(_cold(COLD_LLVMPIPE, arrays))
-    return statistics.median(z), statistics.median(g)
+            z.append(_cold(COLD_ZRASTER, arrays))
+            b.append(_cold(COLD_ZRASTER, base64))
+            g.append(_cold(COLD_LLVMPIPE, gl))
+    return statistics.median(z), statistics.median(b), statistics.median(g)
 
 
 def _jsonable(doc: dict, binary: bool = False) -> dict:
@@ -374,10 +382,11 @@ def measure(quick: bool, reps: int) -> dict:
             img_z = zraster.render_result(scene, linear=True).linear
             agree = float(np.mean(np.abs(np.clip(img_z, 0, 1) - np.clip(gl.frame(), 0, 1))))
             del gl
-            cold_z, cold_g = cold[name]
+            cold_z, cold_b, cold_g = cold[name]
             results["scenes"].append({"scene": name, "triangles": scene.triangle_count,
                                       "pixels": scene.width * scene.height, "zraster": z, "llvmpipe": g,
-                                      "cold_zraster": cold_z, "cold_llvmpipe": cold_g, "json_load": parse,
+                                      "cold_zraster": cold_z, "cold_zraster_base64": cold_b,
+                                      "cold_llvmpipe": cold_g, "json_load": parse,
                                       "mean_abs_difference": agree})
             ones, twos = [], []
             for _ in range(reps):  # alternating, as above: drift hits both alike
@@ -466,12 +475,14 @@ def _mb(n) -> str:
 
 
 def report(r: dict) -> str:
-    lines = ["| scene | triangles | zraster frame ms | llvmpipe frame ms | ratio | zraster cold ms | llvmpipe cold ms | cold ratio | json.loads ms | mean abs diff |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines = ["| scene | triangles | zraster frame ms | llvmpipe frame ms | ratio | zraster cold ms | llvmpipe cold ms | cold ratio "
+             "| zraster cold from base64 ms | its ratio | json.loads ms | mean abs diff |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for s in r["scenes"]:
         lines.append(f"| {s['scene']} | {s['triangles']} | {s['zraster'] * 1e3:.1f} | {s['llvmpipe'] * 1e3:.1f} | "
                      f"{s['zraster'] / s['llvmpipe']:.2f} | {s['cold_zraster'] * 1e3:.0f} | {s['cold_llvmpipe'] * 1e3:.0f} | "
-                     f"{s['cold_zraster'] / s['cold_llvmpipe']:.2f} | {s['json_load'] * 1e3:.0f} | {s['mean_abs_difference']:.4f} |")
+                     f"{s['cold_zraster'] / s['cold_llvmpipe']:.2f} | {s['cold_zraster_base64'] * 1e3:.0f} | "
+                     f"{s['cold_zraster_base64'] / s['cold_llvmpipe']:.2f} | {s['json_load'] * 1e3:.0f} | {s['mean_abs_difference']:.4f} |")
     lines += ["", "| scene | 1 thread ms | 2 threads ms | speed-up |", "| --- | ---: | ---: | ---: |"]
     lines += [f"| {s['scene']} | {s['one'] * 1e3:.1f} | {s['two'] * 1e3:.1f} | {s['one'] / s['two']:.2f} |" for s in r["scaling"]]
     names = ["baseline", "avx2", "avx512"]
@@ -547,8 +558,10 @@ def main(argv: list[str]) -> int:
             "format's Blinn-Phong lighting into a float color + depth framebuffer, readback included; zraster renders "
             "the loaded Scene to 8-bit RGB on all cores. 'mean abs diff' compares the two images (linear, clamped) "
             "as a check that both drew the same thing. A cold start is a fresh process with Python and numpy up and "
-            "the scene in memory (zraster: its document, primitives as they are and mesh arrays in base64; "
-            "llvmpipe: its vertex arrays), timed from importing the renderer to the first frame. Every process "
+            "the scene in memory as arrays (zraster: its document, primitives as they are and meshes as numpy arrays, "
+            "as a caller of the Python bindings holds them; llvmpipe: its world-space vertex arrays), timed from "
+            "importing the renderer to the first frame; 'zraster cold from base64' starts from the document with "
+            "its mesh arrays in base64 instead, and so also decodes them. Every process "
             "runs with OPENBLAS_NUM_THREADS=1: "
             "without it numpy's OpenBLAS pool spins for ~0.1 s after numpy starts, on the cores a first render "
             "needs (a fresh 400k render took 75 ms instead of 60).\n\n"

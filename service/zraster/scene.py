@@ -444,6 +444,11 @@ class _Reader:
         return int(value)
 
     def vec3(self, value: Any, path: str, *, minimum: float | None = None) -> tuple[float, float, float]:
+        if type(value) is list and len(value) == 3:  # JSON's three finite floats: every check at once
+            x, y, z = value
+            if (type(x) is float and type(y) is float and type(z) is float and math.isfinite(x * 0 + y * 0 + z * 0)
+                    and (minimum is None or min(x, y, z) >= minimum)):
+                return x, y, z
         if isinstance(value, np.ndarray):
             value = value.tolist()
         if not isinstance(value, (list, tuple)):
@@ -660,10 +665,10 @@ class _Reader:
         else:
             mesh, radius = self.primitive(d["primitive"], f"{path}.primitive", primitives)
             positions, triangles, normals = mesh
-        matrix = self.transform(d.get("transform", {}), f"{path}.transform")
+        rows = self.transform(d.get("transform", {}), f"{path}.transform")
         if radius is not None:
-            positions, matrix = placed_sphere(positions, normals, matrix, radius)
-        return Object(positions, triangles, normals, matrix,
+            positions, rows = placed_sphere(positions, normals, rows, radius)
+        return Object(positions, triangles, normals, np.array(rows, dtype=np.float64),
                       self.material(d.get("material", {}), f"{path}.material"), convex="primitive" in d)
 
     def mesh_file(self, name: Any, path: str):
@@ -743,7 +748,9 @@ class _Reader:
             cache[key] = primitive_mesh(code, values)
         return cache[key], radius
 
-    def transform(self, value: Any, path: str) -> np.ndarray:
+    # A model matrix travels as 4 rows of 4 floats until the Object is made: numpy is slow
+    # for 16 numbers, and a scene of many small objects makes many of them.
+    def transform(self, value: Any, path: str) -> list:
         if isinstance(value, (list, tuple, np.ndarray)):
             return self.matrix(value, path)
         d = self.fields(value, path, ("matrix", "translate", "rotate_deg", "scale"))
@@ -759,9 +766,9 @@ class _Reader:
         s = self.vec3(scale, f"{path}.scale") if isinstance(scale, (list, tuple)) else (self.number(scale, f"{path}.scale"),) * 3
         if 0 in s:
             raise SceneError(f"{path}.scale: must not be zero")
-        return compose_trs(t, angles, s)
+        return trs_rows(t, angles, s)
 
-    def matrix(self, value: Any, path: str) -> np.ndarray:
+    def matrix(self, value: Any, path: str) -> list:
         rows = value.tolist() if isinstance(value, np.ndarray) else value
         if not isinstance(rows, (list, tuple)) or len(rows) != 4:
             raise SceneError(f"{path}: expected 4 rows of 4 numbers")
@@ -771,10 +778,10 @@ class _Reader:
             for c, x in enumerate(row):
                 if type(x) is not float or not math.isfinite(x):  # a finite JSON float goes straight on
                     self.number(x, (f"{path}[{r}]", c))
-        m = np.array(rows, dtype=np.float64)
-        if list(m[3]) != [0, 0, 0, 1]:
+        m = [[float(x) for x in row] for row in rows]  # each a number now: as np.array(rows) converts them
+        if m[3] != [0, 0, 0, 1]:
             raise SceneError(f"{path}[3]: an affine matrix has the last row [0, 0, 0, 1]")
-        det = _det3(m[:3, :3].tolist())
+        det = _det3(m)
         if not det != 0 or not math.isfinite(det):
             raise SceneError(f"{path}: singular matrix (normals need its inverse)")
         return m
@@ -816,8 +823,13 @@ def _det3(m) -> float:
 
 def compose_trs(t, angles, s) -> np.ndarray:
     """T * Rz * Ry * Rx * S, rotations by the right-hand rule."""
-    r = rotation_scale(angles, s) if any(angles) else ((s[0], 0, 0), (0, s[1], 0), (0, 0, s[2]))  # the same bits
-    return np.array(((*r[0], t[0]), (*r[1], t[1]), (*r[2], t[2]), (0, 0, 0, 1)), dtype=np.float64)
+    return np.array(trs_rows(t, angles, s), dtype=np.float64)
+
+
+def trs_rows(t, angles, s) -> list:
+    """compose_trs as 4 rows of floats."""
+    r = rotation_scale(angles, s) if any(angles) else ((s[0], 0.0, 0.0), (0.0, s[1], 0.0), (0.0, 0.0, s[2]))  # the same bits
+    return [[*map(float, r[0]), t[0]], [*map(float, r[1]), t[1]], [*map(float, r[2]), t[2]], [0.0, 0.0, 0.0, 1.0]]
 
 
 def rotation_scale(angles, s) -> list:
@@ -838,21 +850,20 @@ def primitive_triangle_count(kind: str, params) -> int:
     return {"cube": 12, "pyramid": 6, "plane": 2}[kind]
 
 
-def placed_sphere(positions: np.ndarray, normals: np.ndarray, matrix: np.ndarray,
-                  radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """(positions, matrix) of a sphere of this radius from the unit sphere: the radius goes
-    into the model matrix, so every sphere of a scene shares one mesh; 200 spheres of
-    different radii load in 3.9 ms instead of 5.4 in a fresh process (medians of 10
-    alternating), where each had its own positions. Where radius^3 * det would leave the
-    doubles' safe range, the normal matrix could not be inverted: the positions are scaled
-    instead, radius times the unit normal, as the core builds its sphere."""
-    folded = matrix.copy()
-    folded[:3, :3] *= radius
-    if 1e-290 < abs(_det3(folded[:3, :3].tolist())) < 1e290:
+def placed_sphere(positions: np.ndarray, normals: np.ndarray, rows: list, radius: float) -> tuple[np.ndarray, list]:
+    """(positions, model matrix rows) of a sphere of this radius from the unit sphere and
+    its model matrix's rows: the radius goes into the matrix, so every sphere of a scene
+    shares one mesh; 200 spheres of different radii load in 3.9 ms instead of 5.4 in a
+    fresh process (medians of 10 alternating), where each had its own positions. Where
+    radius^3 * det would leave the doubles' safe range, the normal matrix could not be
+    inverted: the positions are scaled instead, radius times the unit normal, as the core
+    builds its sphere."""
+    folded = [[x * radius for x in row[:3]] + [row[3]] for row in rows[:3]] + [rows[3]]
+    if 1e-290 < abs(_det3(folded)) < 1e290:
         return positions, folded
     scaled = radius * normals
     scaled.flags.writeable = False
-    return scaled, matrix
+    return scaled, rows
 
 
 def primitive_mesh(code: int, params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -208,6 +208,20 @@ def test_every_sphere_is_the_cores_unit_sphere_placed_by_its_radius(radius):
                                rtol=1e-14, atol=1e-14 * max(1.0, radius))
 
 
+def test_a_spheres_radius_can_make_up_for_its_scale():
+    """A scale of 1e-150 alone leaves a matrix with no inverse in doubles (its determinant
+    underflows), and is refused; a sphere of radius 1e150 under it is the unit sphere at
+    scale 1, and is drawn where the unit sphere is."""
+    def doc(radius, scale):
+        return {"width": 32, "height": 24, "camera": {"eye": [0, 0, 4]}, "lights": [{"type": "point", "position": [2, 2, 5]}],
+                "objects": [{"primitive": {"type": "sphere", "radius": radius}, "transform": {"scale": scale}}]}
+    with pytest.raises(zraster.SceneError, match=r"objects\[0\]\.transform: the model matrix is singular"):
+        zraster.load(doc(1.0, 1e-150))
+    big = zraster.render(doc(1e150, 1e-150))
+    assert (big != 0).any()
+    np.testing.assert_array_equal(big, zraster.render(doc(1.0, 1.0)))
+
+
 def test_spheres_of_every_radius_share_one_mesh():
     doc = {"objects": [{"primitive": {"type": "sphere", "radius": r}} for r in (0.5, 1.0, 2.0)]}
     a, b, c = zraster.load(doc).objects

@@ -58,6 +58,10 @@ CASES = [
     (with_("objects.0", {"primitive": {"type": "cube", "size": 0}}), "objects[0].primitive.size: must be > 0"),
     (with_("objects.0.transform", {"scale": [1, 0, 1]}), "objects[0].transform.scale: must not be zero"),
     (with_("objects.0.transform", {"matrix": [[1, 0, 0, 0]] * 3 + [[0, 0, 0, 1]]}), "objects[0].transform.matrix: singular"),
+    # a scale whose cube underflows (or overflows): the matrix has no inverse in doubles
+    (with_("objects.0.transform", {"scale": 1e-150}), "objects[0].transform: the model matrix is singular in doubles"),
+    (with_("objects.0.transform", {"scale": [1e200, 1e200, 1], "rotate_deg": [0, 30, 0]}),
+     "objects[0].transform: the model matrix is singular in doubles (determinant inf)"),
     (with_("objects.0.transform", [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 1, 1]]), "objects[0].transform[3]: an affine matrix"),
     (with_("objects.0.transform", {"matrix": [[1, 0, 0, 0]] * 4, "translate": [0, 0, 0]}), "matrix cannot be combined"),
     (with_("objects.0.transform", [[1, 0, 0]]), "objects[0].transform: expected 4 rows of 4 numbers"),

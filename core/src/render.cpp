@@ -147,6 +147,8 @@ void check_object(const zr_object &o, uint64_t i, int workers) {
     require(finite(o.matrix, 16), at + ".matrix: values must be finite");
     require(o.matrix[12] == 0 && o.matrix[13] == 0 && o.matrix[14] == 0 && o.matrix[15] == 1,
             at + ".matrix: last row must be [0, 0, 0, 1] (affine)");
+    const double det = glm::determinant(dmat3(model_matrix(o.matrix)));
+    require(det != 0 && std::isfinite(det), at + ".matrix: not invertible in doubles (normals need its inverse)");
     const zr_material &m = o.material;
     require(finite(m.color, 3) && std::isfinite(m.ka) && std::isfinite(m.kd) &&
                 std::isfinite(m.ks) && std::isfinite(m.ns),

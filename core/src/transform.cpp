@@ -57,10 +57,7 @@ dmat4 model_matrix(const double m[16]) {
 }
 
 dmat3 normal_matrix(const dmat4 &model) {
-    dmat3 linear(model);
-    double det = glm::determinant(linear);
-    if (!(det != 0) || !std::isfinite(det)) throw Invalid("transform: matrix is not invertible");
-    return glm::transpose(glm::inverse(linear));
+    return glm::transpose(glm::inverse(dmat3(model)));  // check_object made sure it has one
 }
 
 namespace {

@@ -107,6 +107,11 @@ static void test_bad_input_is_reported_not_fatal(void) {
     CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID && strstr(err.message, "triangles[1]: index 4") != NULL);
     quad[5] = 0xffffffffu;
     CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID && strstr(err.message, "index 4294967295") != NULL);
+    /* A model matrix with no inverse in doubles (a scale of 1e-150: det 1e-450 underflows) is named. */
+    s = quad_scene(&object, 8, 8);
+    for (int i = 0; i < 3; ++i) object.matrix[5 * i] = 1e-150;
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID &&
+          strstr(err.message, "objects[0].matrix: not invertible") != NULL);
     s = quad_scene(&object, 0, 8);
     CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID);
     CHECK(strstr(err.message, "width") != NULL);

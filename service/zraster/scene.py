@@ -668,6 +668,10 @@ class _Reader:
         rows = self.transform(d.get("transform", {}), f"{path}.transform")
         if radius is not None:
             positions, rows = placed_sphere(positions, normals, rows, radius)
+        det = _det3(rows)  # a matrix given was checked; one made of a scale of 1e-150, whose cube underflows, is not
+        if not det != 0 or not math.isfinite(det):
+            raise SceneError(f"{path}.transform: the model matrix is singular in doubles (determinant {det:g}); "
+                             "normals need its inverse")
         return Object(positions, triangles, normals, np.array(rows, dtype=np.float64),
                       self.material(d.get("material", {}), f"{path}.material"), convex="primitive" in d)
 

@@ -441,7 +441,7 @@ def _core_decode(text: bytes):
 @pytest.mark.parametrize("scale", [(1, 1, 1), (2.5, 2.5, 2.5), (-3.0, 1e-300, 7), (0.1, 0.2, 0.3)])
 def test_an_unrotated_transform_is_its_scale_bit_for_bit(scale):
     from zraster.scene import compose_trs, rotation_scale
-    shortcut = compose_trs([1, 2, 3], (0.0, 0.0, 0.0), scale)[:3, :3]
+    shortcut = np.array(compose_trs([1, 2, 3], (0.0, 0.0, 0.0), scale))[:3, :3]
     general = np.array(rotation_scale((0.0, 0.0, 0.0), scale))
     assert np.array_equal(shortcut.view(np.uint64), general.view(np.uint64))  # -0.0 is not 0.0
 

@@ -770,7 +770,7 @@ class _Reader:
         s = self.vec3(scale, f"{path}.scale") if isinstance(scale, (list, tuple)) else (self.number(scale, f"{path}.scale"),) * 3
         if 0 in s:
             raise SceneError(f"{path}.scale: must not be zero")
-        return trs_rows(t, angles, s)
+        return compose_trs(t, angles, s)
 
     def matrix(self, value: Any, path: str) -> list:
         rows = value.tolist() if isinstance(value, np.ndarray) else value
@@ -825,13 +825,8 @@ def _det3(m) -> float:
             + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]))
 
 
-def compose_trs(t, angles, s) -> np.ndarray:
-    """T * Rz * Ry * Rx * S, rotations by the right-hand rule."""
-    return np.array(trs_rows(t, angles, s), dtype=np.float64)
-
-
-def trs_rows(t, angles, s) -> list:
-    """compose_trs as 4 rows of floats."""
+def compose_trs(t, angles, s) -> list:
+    """T * Rz * Ry * Rx * S as 4 rows of floats, rotations by the right-hand rule."""
     r = rotation_scale(angles, s) if any(angles) else ((s[0], 0.0, 0.0), (0.0, s[1], 0.0), (0.0, 0.0, s[2]))  # the same bits
     return [[*map(float, r[0]), t[0]], [*map(float, r[1]), t[1]], [*map(float, r[2]), t[2]], [0.0, 0.0, 0.0, 1.0]]
 

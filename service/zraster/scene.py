@@ -826,9 +826,9 @@ def _det3(m) -> float:
 
 
 def compose_trs(t, angles, s) -> list:
-    """T * Rz * Ry * Rx * S as 4 rows of floats, rotations by the right-hand rule."""
+    """T * Rz * Ry * Rx * S as 4 rows, rotations by the right-hand rule (floats in, floats out)."""
     r = rotation_scale(angles, s) if any(angles) else ((s[0], 0.0, 0.0), (0.0, s[1], 0.0), (0.0, 0.0, s[2]))  # the same bits
-    return [[*map(float, r[0]), t[0]], [*map(float, r[1]), t[1]], [*map(float, r[2]), t[2]], [0.0, 0.0, 0.0, 1.0]]
+    return [[*r[0], t[0]], [*r[1], t[1]], [*r[2], t[2]], [0.0, 0.0, 0.0, 1.0]]
 
 
 def rotation_scale(angles, s) -> list:

@@ -195,7 +195,6 @@ struct Band {
 struct Arrays {
     BigVector<Vertex> vertices;
     BigVector<dvec3> derived_normal;      // per vertex of an object without normals: its faces' sum
-    BigVector<dvec3> face_cross;          // per triangle of such an object, while it is summed
     BigVector<VertexColor> vertex_color;  // gouraud only, per vertex
     BigVector<uint8_t> kind;              // per triangle of the placed objects: clip.cpp's decision
     BigVector<Triangle> triangles;        // each share's drawn and clipped triangles from its begin; then fans
@@ -206,7 +205,7 @@ struct Arrays {
     // Every array, for what is done to all of them.
     template <class Self, class Visit>
     static void each(Self &a, Visit visit) {
-        visit(a.vertices), visit(a.derived_normal), visit(a.face_cross), visit(a.vertex_color), visit(a.kind);
+        visit(a.vertices), visit(a.derived_normal), visit(a.vertex_color), visit(a.kind);
         visit(a.triangles), visit(a.flat_color), visit(a.band_span), visit(a.bin);
     }
     void clear() { each(*this, [](auto &v) { v.clear(); }); }  // sizes to 0, memory kept

@@ -105,43 +105,40 @@ bool box_outside(const dmat4 &to_clip, const Box &b) {
 }
 
 // Area-weighted vertex normals, the sum of the adjacent faces' cross products, into
-// n[i] (packed, not in the vertices: the sums stay in cache). The cross products first,
-// shared out, with the range of vertex indices of each block of faces; then each worker
-// owns a range of vertices and adds the faces of its vertices in face order, skipping the
-// blocks that miss its range: the same bits for any number of workers.
+// n[i] (packed, not in the vertices: the sums stay in cache). Each worker owns a range of
+// vertices and adds the faces of its vertices in face order, skipping the blocks of faces
+// whose index range misses its own: the same bits for any number of workers. A face is
+// crossed where it is added, not kept (a 1M-triangle mesh would keep 24 MB): only faces
+// on the border of two ranges are crossed twice.
 void face_weighted_normals(Frame &f, const zr_object &o, dvec3 *n) {
     constexpr uint64_t kBlock = 4096;
     const double *p = o.positions;
     const uint64_t blocks = (o.n_triangles + kBlock - 1) / kBlock;
-    f.face_cross.resize(o.n_triangles);
-    dvec3 *face = f.face_cross.data();
     std::vector<std::pair<uint32_t, uint32_t>> range(blocks);  // lowest and highest index in a block
     parallel_for(f.threads, blocks, 16, [&](size_t b0, size_t b1) {
         for (size_t b = b0; b < b1; ++b) {
             uint32_t lo = UINT32_MAX, hi = 0;
-            for (uint64_t t = b * kBlock; t < std::min(o.n_triangles, (b + 1) * kBlock); ++t) {
-                const uint32_t *tri = o.triangles + 3 * t;
-                dvec3 a(p[3 * tri[0]], p[3 * tri[0] + 1], p[3 * tri[0] + 2]);
-                dvec3 v(p[3 * tri[1]], p[3 * tri[1] + 1], p[3 * tri[1] + 2]);
-                dvec3 c(p[3 * tri[2]], p[3 * tri[2] + 1], p[3 * tri[2] + 2]);
-                face[t] = glm::cross(v - a, c - a);
-                lo = std::min({lo, tri[0], tri[1], tri[2]}), hi = std::max({hi, tri[0], tri[1], tri[2]});
-            }
+            for (uint64_t i = 3 * b * kBlock; i < 3 * std::min(o.n_triangles, (b + 1) * kBlock); ++i)
+                lo = std::min(lo, o.triangles[i]), hi = std::max(hi, o.triangles[i]);
             range[b] = {lo, hi};
         }
     });
+    auto corner = [p](uint32_t i) { return dvec3(p[3 * i], p[3 * i + 1], p[3 * i + 2]); };
     // One piece per worker: a piece reads every block of faces that touches its range, all
     // of them when the indices are scattered.
     const size_t per_worker = (o.n_positions + size_t(f.threads) - 1) / size_t(f.threads);
     parallel_for(f.threads, o.n_positions, std::max<size_t>(65536, per_worker), [&](size_t begin, size_t end) {
         std::fill(n + begin, n + end, dvec3(0));
+        auto mine = [&](uint32_t v) { return v >= begin && v < end; };
         for (uint64_t b = 0; b < blocks; ++b) {
             if (range[b].second < begin || range[b].first >= end) continue;
-            for (uint64_t t = b * kBlock; t < std::min(o.n_triangles, (b + 1) * kBlock); ++t)
-                for (int k = 0; k < 3; ++k) {
-                    uint32_t v = o.triangles[3 * t + k];
-                    if (v >= begin && v < end) n[v] += face[t];
-                }
+            for (uint64_t t = b * kBlock; t < std::min(o.n_triangles, (b + 1) * kBlock); ++t) {
+                const uint32_t *tri = o.triangles + 3 * t;
+                if (!mine(tri[0]) && !mine(tri[1]) && !mine(tri[2])) continue;
+                const dvec3 a = corner(tri[0]), face = glm::cross(corner(tri[1]) - a, corner(tri[2]) - a);
+                for (int k = 0; k < 3; ++k)
+                    if (mine(tri[k])) n[tri[k]] += face;
+            }
         }
     });
 }

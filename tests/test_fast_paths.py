@@ -44,8 +44,8 @@ PATHS = available_paths()
 
 
 def lit_mesh(seed: int, specular: str, projection: str, samples: int, shading: str = "phong") -> dict:
-    rng = np.random.default_rng(seed)
-    positions = rng.uniform(-1, 1, (40, 3))
+    rng = np.random.default_rng(seed)  # an odd seed views the mesh from outside, an even one from within it:
+    positions = rng.uniform(-1, 1, (40, 3))  # vertices behind the near plane are clipped, not projected
     normals = rng.normal(size=(40, 3))
     normals[::7] = 0  # zero normals: ambient only
     normals[3] *= 1e-200  # tiny, but a direction
@@ -56,7 +56,7 @@ def lit_mesh(seed: int, specular: str, projection: str, samples: int, shading: s
     material = {"color": rng.uniform(0, 1, 3).tolist(), "ka": 0.3, "kd": 0.8,
                 "ks": float(rng.choice([0.0, 0.6])), "ns": float(rng.choice([0.0, 1.0, 17.0, 12.75, 300.0]))}
     return {"width": 37, "height": 23, "ambient": 0.25, "lights": lights,
-            "camera": {"projection": projection, "eye": [0.3, 0.2, 3], "ortho_height": 3},
+            "camera": {"projection": projection, "eye": [0.3, 0.2, 3 if seed % 2 else 0.4], "ortho_height": 3},
             "objects": [{"mesh": {"positions": positions, "normals": normals, "triangles": triangles},
                          "material": material}],
             "render": {"cull": "none", "specular": specular, "samples": samples, "shading": shading}}
@@ -67,13 +67,14 @@ def lit_mesh(seed: int, specular: str, projection: str, samples: int, shading: s
 @given(st.integers(0, 2**32 - 1), st.sampled_from(["blinn", "phong"]), st.sampled_from(["perspective", "orthographic"]),
        st.sampled_from([1, 4]), st.sampled_from(["phong", "gouraud", "flat"]))
 def test_every_simd_path_gives_the_same_bits(seed, specular, projection, samples, shading):
-    # Phong samples, Gouraud vertices and flat faces are all lit in the SIMD lanes.
+    # Vertices are transformed, and Phong samples, Gouraud vertices and flat faces lit, in the SIMD lanes.
     doc = lit_mesh(seed, specular, projection, samples, shading)
-    base = zraster.render_result(doc, linear=True, simd="baseline")
+    base = zraster.render_result(doc, linear=True, depth=True, simd="baseline")
     assert base.stats.specular_evaluations <= base.stats.lighting_evaluations * base.stats.lights_expanded
     for simd in PATHS:
-        other = zraster.render_result(doc, linear=True, simd=simd, threads=2)
+        other = zraster.render_result(doc, linear=True, depth=True, simd=simd, threads=2)
         np.testing.assert_array_equal(base.linear, other.linear)
+        np.testing.assert_array_equal(base.depth, other.depth)
         np.testing.assert_array_equal(base.image, other.image)
         assert other.stats.lighting_evaluations == base.stats.lighting_evaluations
         assert other.stats.specular_evaluations == base.stats.specular_evaluations

@@ -145,8 +145,8 @@ typedef struct zr_scene {
                                        the render between objects, bands or triangle batches */
     int32_t debug_faces; /* 1: draw every face, green where the cull mode keeps it and red where
                             it would be culled, shaded by |N.V|; 0: the normal image */
-    int32_t simd;       /* zr_simd: the vector instructions the lighting may use; the image
-                           is the same bits on every path */
+    int32_t simd;       /* zr_simd: the vector instructions the vertex transform and the
+                           lighting may use; the image is the same bits on every path */
     zr_workspace *workspace; /* or NULL: memory kept from earlier renders (zr_workspace_new) */
 } zr_scene;
 
@@ -171,7 +171,7 @@ typedef struct zr_stats {
     uint64_t depth_buffer;        /* 1 if a depth buffer was used, 0 if none was needed */
     uint64_t sample_buffer;       /* 1 if samples were summed in a buffer before the resolve;
                                      0 with one sample per pixel, stored as it is shaded */
-    uint64_t simd;                /* the zr_simd path the lighting ran on (never ZR_SIMD_AUTO) */
+    uint64_t simd;                /* the zr_simd path the transform and lighting ran on (never AUTO) */
     uint64_t memory_geometry;     /* bytes of the arrays transform, cull and setup filled
                                      (vertices, triangles, bins) */
     uint64_t memory_bands;        /* bytes of the workers' band buffers (depth, owner,

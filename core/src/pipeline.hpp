@@ -61,6 +61,29 @@ inline dvec3 safe_normalize(dvec3 v) {
     return safe_normalize_scaled(v);
 }
 
+// The lane loops (lighting, transform) are inlined into one copy per instruction set.
+#define ZR_INLINE inline __attribute__((always_inline))
+
+// safe_normalize of every lane: the usual lengths together, the rest one by one.
+ZR_INLINE void normalize_lanes(int n, double *x, double *y, double *z) {
+    int rare = 0;
+    for (int i = 0; i < n; ++i) {  // no && here: a branch would keep the loop scalar
+        double length2 = x[i] * x[i] + y[i] * y[i] + z[i] * z[i];
+        bool usual = (length2 > 1e-280) & (length2 < 1e280);
+        double inverse = 1.0 / std::sqrt(length2);  // for every lane, and then chosen
+        double scale = usual ? inverse : 1.0;
+        x[i] *= scale, y[i] *= scale, z[i] *= scale;
+        rare += !usual;
+    }
+    if (!rare) return;
+    for (int i = 0; i < n; ++i) {
+        double length2 = x[i] * x[i] + y[i] * y[i] + z[i] * z[i];
+        if (length2 > 1e-280 && length2 < 1e280) continue;
+        dvec3 v = safe_normalize(dvec3(x[i], y[i], z[i]));
+        x[i] = v.x, y[i] = v.y, z[i] = v.z;
+    }
+}
+
 // ---- transform.cpp -------------------------------------------------------
 struct Camera {
     dmat4 view, proj, view_proj;

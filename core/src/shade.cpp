@@ -153,8 +153,6 @@ void store_pixels(const Frame &f, const zr_target &target, size_t first, const d
 
 namespace {
 
-#define ZR_INLINE inline __attribute__((always_inline))
-
 constexpr int kLanes = kLightBatch;  // points lit together: the lighting loops run across them
 
 // Points of one object (Phong samples, Gouraud vertices, flat faces), as structure of
@@ -168,26 +166,6 @@ struct Lanes {
     double nx[kLanes], ny[kLanes], nz[kLanes];  // interpolated normal, flipped on a back face
     double r[kLanes], g[kLanes], b[kLanes];
 };
-
-// safe_normalize of every lane: the usual lengths together, the rest one by one.
-ZR_INLINE void normalize_lanes(int n, double *x, double *y, double *z) {
-    int rare = 0;
-    for (int i = 0; i < n; ++i) {  // no && here: a branch would keep the loop scalar
-        double length2 = x[i] * x[i] + y[i] * y[i] + z[i] * z[i];
-        bool usual = (length2 > 1e-280) & (length2 < 1e280);
-        double inverse = 1.0 / std::sqrt(length2);  // for every lane, and then chosen
-        double scale = usual ? inverse : 1.0;
-        x[i] *= scale, y[i] *= scale, z[i] *= scale;
-        rare += !usual;
-    }
-    if (!rare) return;
-    for (int i = 0; i < n; ++i) {
-        double length2 = x[i] * x[i] + y[i] * y[i] + z[i] * z[i];
-        if (length2 > 1e-280 && length2 < 1e280) continue;
-        dvec3 v = safe_normalize(dvec3(x[i], y[i], z[i]));
-        x[i] = v.x, y[i] = v.y, z[i] = v.z;
-    }
-}
 
 // x^ns per lane, as specular_power.
 ZR_INLINE void power_lanes(int n, double *x, double ns) {

@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <utility>
 #include <vector>
 
@@ -143,21 +144,6 @@ void face_weighted_normals(Frame &f, const zr_object &o, dvec3 *n) {
     });
 }
 
-void transform_vertex(const Frame &f, const Placed &at, const zr_object &o, size_t i, const dvec3 *derived,
-                      Vertex &v) {
-    dvec3 p(o.positions[3 * i], o.positions[3 * i + 1], o.positions[3 * i + 2]);
-    v.world = dvec3(at.model * dvec4(p, 1));
-    const dvec4 clip = f.camera.view_proj * dvec4(v.world, 1);
-    v.set_clip(clip);
-    dvec3 n = o.normals ? dvec3(o.normals[3 * i], o.normals[3 * i + 1], o.normals[3 * i + 2]) : derived[i];
-    v.normal = safe_normalize(at.normal_to_world * n);
-    v.code = uint8_t(outcode(clip, f.guard));
-    v.x = v.y = v.inv_w = v.depth = 0;
-    v.X = v.Y = 0;
-    v.representable = false;
-    if (!(v.code & (kNear | kGuard))) project_vertex(f, v);  // only these are ever projected
-}
-
 // A vertex array bigger than the caches is written once and read again only by the cull
 // pass: streaming stores skip reading each line in before overwriting it (half the traffic).
 // Not into memory just allocated: the kernel zeroes each new page through the cache as it
@@ -173,6 +159,103 @@ void store_vertex(Vertex &dst, const Vertex &src, bool stream) {
     }
 #endif
     dst = src;
+}
+
+constexpr int kVertexLanes = 16;  // vertices transformed together: the loops run across them
+
+// n <= kVertexLanes vertices of one object, object-space positions p and normals nrm (three
+// doubles each), to world and clip space, outcoded and projected into out[0 .. n). Each lane
+// does the scalar operations of glm's matrix products and of project_vertex in their order,
+// so that every copy gives the same bits; projected only where clip() will not cut them.
+ZR_INLINE void transform_lanes_body(const Frame &f, const Placed &at, const double *p, const double *nrm, int n,
+                                    Vertex *out, bool stream) {
+    const dmat4 &M = at.model, &VP = f.camera.view_proj, &view = f.camera.view;
+    const dmat3 &N = at.normal_to_world;
+    double px[kVertexLanes], py[kVertexLanes], pz[kVertexLanes], nx[kVertexLanes], ny[kVertexLanes], nz[kVertexLanes];
+    for (int i = 0; i < n; ++i) {
+        px[i] = p[3 * i], py[i] = p[3 * i + 1], pz[i] = p[3 * i + 2];
+        nx[i] = nrm[3 * i], ny[i] = nrm[3 * i + 1], nz[i] = nrm[3 * i + 2];
+    }
+    double wx[kVertexLanes], wy[kVertexLanes], wz[kVertexLanes];
+    double cx[kVertexLanes], cy[kVertexLanes], cz[kVertexLanes], cw[kVertexLanes];
+    double tx[kVertexLanes], ty[kVertexLanes], tz[kVertexLanes];
+    for (int i = 0; i < n; ++i) {  // mat4 * vec4 as glm adds it: (m0 x + m1 y) + (m2 z + m3 w), w = 1
+        wx[i] = (M[0][0] * px[i] + M[1][0] * py[i]) + (M[2][0] * pz[i] + M[3][0] * 1.0);
+        wy[i] = (M[0][1] * px[i] + M[1][1] * py[i]) + (M[2][1] * pz[i] + M[3][1] * 1.0);
+        wz[i] = (M[0][2] * px[i] + M[1][2] * py[i]) + (M[2][2] * pz[i] + M[3][2] * 1.0);
+        cx[i] = (VP[0][0] * wx[i] + VP[1][0] * wy[i]) + (VP[2][0] * wz[i] + VP[3][0] * 1.0);
+        cy[i] = (VP[0][1] * wx[i] + VP[1][1] * wy[i]) + (VP[2][1] * wz[i] + VP[3][1] * 1.0);
+        cz[i] = (VP[0][2] * wx[i] + VP[1][2] * wy[i]) + (VP[2][2] * wz[i] + VP[3][2] * 1.0);
+        cw[i] = (VP[0][3] * wx[i] + VP[1][3] * wy[i]) + (VP[2][3] * wz[i] + VP[3][3] * 1.0);
+        tx[i] = N[0][0] * nx[i] + N[1][0] * ny[i] + N[2][0] * nz[i];  // mat3 * vec3, left to right
+        ty[i] = N[0][1] * nx[i] + N[1][1] * ny[i] + N[2][1] * nz[i];
+        tz[i] = N[0][2] * nx[i] + N[1][2] * ny[i] + N[2][2] * nz[i];
+    }
+    normalize_lanes(n, tx, ty, tz);
+    const double guard = f.guard, half_w = f.width * 0.5 * kSubpixel, half_h = f.height * 0.5 * kSubpixel;
+    const double limit = 1.5 * kGuardPixels * kSubpixel, inv_far = 1.0 / f.camera.far_plane, most = std::numeric_limits<double>::max();
+    const bool ortho = f.camera.ortho;
+    uint8_t code[kVertexLanes];
+    bool representable[kVertexLanes];
+    double inv_w[kVertexLanes], x[kVertexLanes], y[kVertexLanes], depth[kVertexLanes];
+    int32_t X[kVertexLanes], Y[kVertexLanes];
+    for (int i = 0; i < n; ++i) {  // outcode(), then project_vertex() where it applies; | not ||: no branches
+        const double w = cw[i];
+        const unsigned c = unsigned(cz[i] < -w) * kNear | unsigned(cz[i] > w) * kFar | unsigned(cx[i] < -w) * kLeft |
+                           unsigned(cx[i] > w) * kRight | unsigned(cy[i] < -w) * kBottom | unsigned(cy[i] > w) * kTop |
+                           unsigned(!((std::fabs(cx[i]) <= guard * w) & (std::fabs(cy[i]) <= guard * w))) * kGuard;
+        const bool projected = !(c & (kNear | kGuard));
+        const double iw = 1.0 / w;
+        const double sx = (cx[i] * iw + 1.0) * half_w, sy = (1.0 - cy[i] * iw) * half_h;
+        const double z_view = view[0][2] * wx[i] + view[1][2] * wy[i] + view[2][2] * wz[i] + view[3][2];
+        const double d = ortho ? z_view + f.camera.far_plane : iw - inv_far;
+        const bool fits = projected & (std::fabs(sx) <= limit) & (std::fabs(sy) <= limit) & (std::fabs(d) <= most) &
+                          (std::fabs(iw) <= most) & (iw > 0);
+        code[i] = uint8_t(c);
+        representable[i] = fits;
+        inv_w[i] = projected ? iw : 0.0, depth[i] = projected ? d : 0.0;
+        x[i] = projected ? sx / kSubpixel : 0.0, y[i] = projected ? sy / kSubpixel : 0.0;
+        // round_half_away: |sx| < 2^31 wherever it fits, so int32 truncation is int64's
+        const double rx = fits ? sx : 0.0, ry = fits ? sy : 0.0;
+        const int32_t ix = int32_t(rx), iy = int32_t(ry);
+        const double fx = rx - double(ix), fy = ry - double(iy);
+        X[i] = ix + int32_t(fx >= 0.5) - int32_t(fx <= -0.5);
+        Y[i] = iy + int32_t(fy >= 0.5) - int32_t(fy <= -0.5);
+    }
+    for (int i = 0; i < n; ++i) {
+        Vertex v;
+        v.cx = cx[i], v.cy = cy[i], v.cw = cw[i], v.cz = cz[i];
+        v.x = x[i], v.y = y[i], v.depth = depth[i], v.inv_w = inv_w[i];
+        v.X = X[i], v.Y = Y[i];
+        v.code = code[i], v.representable = representable[i];
+        v.world = dvec3(wx[i], wy[i], wz[i]);
+        v.normal = dvec3(tx[i], ty[i], tz[i]);
+        store_vertex(out[i], v, stream);
+    }
+}
+
+void transform_lanes_baseline(const Frame &f, const Placed &at, const double *p, const double *nrm, int n, Vertex *out,
+                              bool stream) {
+    transform_lanes_body(f, at, p, nrm, n, out, stream);
+}
+#if defined(__x86_64__)
+__attribute__((target("avx2"))) void transform_lanes_avx2(const Frame &f, const Placed &at, const double *p,
+                                                           const double *nrm, int n, Vertex *out, bool stream) {
+    transform_lanes_body(f, at, p, nrm, n, out, stream);
+}
+__attribute__((target("avx512f"))) void transform_lanes_avx512(const Frame &f, const Placed &at, const double *p,
+                                                               const double *nrm, int n, Vertex *out, bool stream) {
+    transform_lanes_body(f, at, p, nrm, n, out, stream);
+}
+#endif
+
+void transform_lanes(const Frame &f, const Placed &at, const double *p, const double *nrm, int n, Vertex *out,
+                     bool stream) {
+#if defined(__x86_64__)
+    if (f.simd == ZR_SIMD_AVX512) return transform_lanes_avx512(f, at, p, nrm, n, out, stream);
+    if (f.simd == ZR_SIMD_AVX2) return transform_lanes_avx2(f, at, p, nrm, n, out, stream);
+#endif
+    transform_lanes_baseline(f, at, p, nrm, n, out, stream);
 }
 
 }  // namespace
@@ -227,13 +310,16 @@ void transform_objects(Frame &f) {
         if (begin == end) return;  // no objects placed: nothing to look up
         if (fresh) populate(&f.vertices[begin], (end - begin) * sizeof(Vertex));  // each worker its own piece
         PlacedCursor<uint32_t> objects(f.placed, &Placed::first_vertex, begin);
-        Vertex v;
-        for (size_t i = begin; i < end; ++i) {
+        for (size_t i = begin; i < end;) {
             const Placed &at = objects(i);
             const zr_object &o = f.scene.objects[at.object];
-            const dvec3 *derived = o.normals ? nullptr : f.derived_normal.data() + at.first_vertex;
-            transform_vertex(f, at, o, i - at.first_vertex, derived, v);
-            store_vertex(f.vertices[i], v, stream);
+            const size_t first = i - at.first_vertex, run = std::min<size_t>(end - i, o.n_positions - first);
+            const double *nrm = o.normals ? o.normals : &f.derived_normal[at.first_vertex].x;
+            for (size_t k = 0; k < run; k += kVertexLanes) {
+                const int n = int(std::min<size_t>(kVertexLanes, run - k));
+                transform_lanes(f, at, o.positions + 3 * (first + k), nrm + 3 * (first + k), n, &f.vertices[i + k], stream);
+            }
+            i += run;
         }
 #if defined(__SSE2__)
         _mm_sfence();  // streamed stores are weakly ordered: done before the workers join

@@ -468,10 +468,10 @@ class _Reader:
             raise SceneError(f"{path}: each channel must be in [0, {maximum:g}]")
         return c
 
-    def choice(self, value: Any, path: str, options: tuple[str, ...]) -> str:
+    def choice(self, value: Any, path: str | tuple[str, str | int], options: tuple[str, ...]) -> str:
         if not isinstance(value, str) or value not in options:
             shown = repr(value) if isinstance(value, str) else _kind(value)
-            raise SceneError(f"{path}: expected one of {', '.join(options)}, got {shown}")
+            raise SceneError(f"{_spelled(path)}: expected one of {', '.join(options)}, got {shown}")
         return value
 
     # -- big arrays, checked with numpy
@@ -494,7 +494,7 @@ class _Reader:
         for key in ("dtype", "shape", "base64"):
             if key not in d:
                 raise SceneError(f"{path}.{key}: required in a binary array")
-        dtype = self.choice(d["dtype"], f"{path}.dtype", self.BINARY_DTYPES[indices])
+        dtype = self.choice(d["dtype"], (path, "dtype"), self.BINARY_DTYPES[indices])
         shape = d["shape"]
         if (not isinstance(shape, (list, tuple)) or len(shape) != 2 or shape[1] != 3
                 or isinstance(shape[0], bool) or not isinstance(shape[0], int) or shape[0] < 0):
@@ -731,9 +731,9 @@ class _Reader:
     PRIMITIVE_TYPES = tuple(PRIMITIVES)
 
     def primitive(self, value: Any, path: str, cache: dict):
-        if not isinstance(value, Mapping):
+        if type(value) is not dict and not isinstance(value, Mapping):
             raise SceneError(f"{path}: expected an object, got {_kind(value)}")
-        kind = self.choice(value.get("type"), f"{path}.type", self.PRIMITIVE_TYPES)
+        kind = self.choice(value.get("type"), (path, "type"), self.PRIMITIVE_TYPES)
         code, params = self.PRIMITIVES[kind]
         d = self.fields(value, path, self.PRIMITIVE_FIELDS[kind])
         values = []
@@ -792,11 +792,13 @@ class _Reader:
 
     def material(self, value: Any, path: str) -> Material:
         d = self.fields(value, path, ("color", "ka", "kd", "ks", "ns"))
-        base = _DEFAULT_MATERIAL
+        base, number = _DEFAULT_MATERIAL, self.number
         return Material(
-            color=self.rgb(d["color"], f"{path}.color", scalar=False) if "color" in d else base.color,
-            **{k: self.number(d[k], (path, k), minimum=0) if k in d else getattr(base, k)
-               for k in ("ka", "kd", "ks", "ns")},
+            self.rgb(d["color"], f"{path}.color", scalar=False) if "color" in d else base.color,
+            number(d["ka"], (path, "ka"), minimum=0) if "ka" in d else base.ka,
+            number(d["kd"], (path, "kd"), minimum=0) if "kd" in d else base.kd,
+            number(d["ks"], (path, "ks"), minimum=0) if "ks" in d else base.ks,
+            number(d["ns"], (path, "ns"), minimum=0) if "ns" in d else base.ns,
         )
 
     def render_options(self, value: Any) -> RenderOptions:
@@ -857,7 +859,9 @@ def placed_sphere(positions: np.ndarray, normals: np.ndarray, rows: list, radius
     radius^3 * det would leave the doubles' safe range, the normal matrix could not be
     inverted: the positions are scaled instead, radius times the unit normal, as the core
     builds its sphere."""
-    folded = [[x * radius for x in row[:3]] + [row[3]] for row in rows[:3]] + [rows[3]]
+    (a, b, c, d), (e, f, g, h), (i, j, k, m), last = rows
+    folded = [[a * radius, b * radius, c * radius, d], [e * radius, f * radius, g * radius, h],
+              [i * radius, j * radius, k * radius, m], last]
     if 1e-290 < abs(_det3(folded)) < 1e290:
         return positions, folded
     scaled = radius * normals

@@ -49,13 +49,18 @@ DepthPlane depth_plane(const Vertex &a, const Vertex &b, const Vertex &c) {
 void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi) {
     const Triangle &tri = f.triangles[t];
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
-    const DepthPlane q = depth_plane(*v[0], *v[1], *v[2]);
     const int64_t step = f.step, offset = step / 2;
     const int64_t k0 = tri.k0, k1 = tri.k1, band_r0 = int64_t(b.row0) * f.n;
 
     // Edge i is opposite vertex i, so E_i / area is vertex i's barycentric weight.
     const Edge e[3] = {make_edge(*v[1], *v[2], step, offset), make_edge(*v[2], *v[0], step, offset),
                        make_edge(*v[0], *v[1], step, offset)};
+    // A box of one sample (half the triangles of a mesh finer than the grid): its coverage
+    // first, and the depth plane's divisions only if it is covered.
+    if (k0 == k1 && r_lo == r_hi)
+        for (const Edge &edge : e)
+            if (edge.at_origin + edge.step_y * r_lo + edge.step_x * k0 + edge.bias < 0) return;
+    const DepthPlane q = depth_plane(*v[0], *v[1], *v[2]);
     // The depth plane per sample step: -A/C and -B/C, and its value at a sample.
     const double pitch = 1.0 / f.n, dq_dx = q.dq_dx * pitch, dq_dy = q.dq_dy * pitch;
     const double x0 = v[0]->x, y0 = v[0]->y;

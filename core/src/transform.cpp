@@ -194,40 +194,42 @@ ZR_INLINE void transform_lanes_body(const Frame &f, const Placed &at, const doub
     normalize_lanes(n, tx, ty, tz);
     const double guard = f.guard, half_w = f.width * 0.5 * kSubpixel, half_h = f.height * 0.5 * kSubpixel;
     const double limit = 1.5 * kGuardPixels * kSubpixel, inv_far = 1.0 / f.camera.far_plane, most = std::numeric_limits<double>::max();
-    const bool ortho = f.camera.ortho;
-    uint8_t code[kVertexLanes];
-    bool representable[kVertexLanes];
+    int64_t code[kVertexLanes], representable[kVertexLanes];  // all 64-bit lanes: the loop then vectorizes
     double inv_w[kVertexLanes], x[kVertexLanes], y[kVertexLanes], depth[kVertexLanes];
-    int32_t X[kVertexLanes], Y[kVertexLanes];
+    int64_t X[kVertexLanes], Y[kVertexLanes];
+    double iw[kVertexLanes], d[kVertexLanes];  // 1/w, and the depth in a loop per projection: no loop branches
+    for (int i = 0; i < n; ++i) iw[i] = 1.0 / cw[i];
+    if (f.camera.ortho)  // far - distance along the view axis
+        for (int i = 0; i < n; ++i)
+            d[i] = (view[0][2] * wx[i] + view[1][2] * wy[i] + view[2][2] * wz[i] + view[3][2]) + f.camera.far_plane;
+    else
+        for (int i = 0; i < n; ++i) d[i] = iw[i] - inv_far;
     for (int i = 0; i < n; ++i) {  // outcode(), then project_vertex() where it applies; | not ||: no branches
         const double w = cw[i];
-        const unsigned c = unsigned(cz[i] < -w) * kNear | unsigned(cz[i] > w) * kFar | unsigned(cx[i] < -w) * kLeft |
-                           unsigned(cx[i] > w) * kRight | unsigned(cy[i] < -w) * kBottom | unsigned(cy[i] > w) * kTop |
-                           unsigned(!((std::fabs(cx[i]) <= guard * w) & (std::fabs(cy[i]) <= guard * w))) * kGuard;
+        const int64_t c = int64_t(cz[i] < -w) * kNear | int64_t(cz[i] > w) * kFar | int64_t(cx[i] < -w) * kLeft |
+                          int64_t(cx[i] > w) * kRight | int64_t(cy[i] < -w) * kBottom | int64_t(cy[i] > w) * kTop |
+                          int64_t(!((std::fabs(cx[i]) <= guard * w) & (std::fabs(cy[i]) <= guard * w))) * kGuard;
         const bool projected = !(c & (kNear | kGuard));
-        const double iw = 1.0 / w;
-        const double sx = (cx[i] * iw + 1.0) * half_w, sy = (1.0 - cy[i] * iw) * half_h;
-        const double z_view = view[0][2] * wx[i] + view[1][2] * wy[i] + view[2][2] * wz[i] + view[3][2];
-        const double d = ortho ? z_view + f.camera.far_plane : iw - inv_far;
-        const bool fits = projected & (std::fabs(sx) <= limit) & (std::fabs(sy) <= limit) & (std::fabs(d) <= most) &
-                          (std::fabs(iw) <= most) & (iw > 0);
-        code[i] = uint8_t(c);
+        const double sx = (cx[i] * iw[i] + 1.0) * half_w, sy = (1.0 - cy[i] * iw[i]) * half_h;
+        const bool fits = projected & (std::fabs(sx) <= limit) & (std::fabs(sy) <= limit) & (std::fabs(d[i]) <= most) &
+                          (std::fabs(iw[i]) <= most) & (iw[i] > 0);
+        code[i] = c;
         representable[i] = fits;
-        inv_w[i] = projected ? iw : 0.0, depth[i] = projected ? d : 0.0;
+        inv_w[i] = projected ? iw[i] : 0.0, depth[i] = projected ? d[i] : 0.0;
         x[i] = projected ? sx / kSubpixel : 0.0, y[i] = projected ? sy / kSubpixel : 0.0;
-        // round_half_away: |sx| < 2^31 wherever it fits, so int32 truncation is int64's
+        // round_half_away, of 0 where it does not fit
         const double rx = fits ? sx : 0.0, ry = fits ? sy : 0.0;
-        const int32_t ix = int32_t(rx), iy = int32_t(ry);
+        const int64_t ix = int32_t(rx), iy = int32_t(ry);  // |rx| < 2^31: int32 truncation, which SIMD has
         const double fx = rx - double(ix), fy = ry - double(iy);
-        X[i] = ix + int32_t(fx >= 0.5) - int32_t(fx <= -0.5);
-        Y[i] = iy + int32_t(fy >= 0.5) - int32_t(fy <= -0.5);
+        X[i] = ix + int64_t(fx >= 0.5) - int64_t(fx <= -0.5);
+        Y[i] = iy + int64_t(fy >= 0.5) - int64_t(fy <= -0.5);
     }
     for (int i = 0; i < n; ++i) {
         Vertex v;
         v.cx = cx[i], v.cy = cy[i], v.cw = cw[i], v.cz = cz[i];
         v.x = x[i], v.y = y[i], v.depth = depth[i], v.inv_w = inv_w[i];
-        v.X = X[i], v.Y = Y[i];
-        v.code = code[i], v.representable = representable[i];
+        v.X = int32_t(X[i]), v.Y = int32_t(Y[i]);
+        v.code = uint8_t(code[i]), v.representable = representable[i] != 0;
         v.world = dvec3(wx[i], wy[i], wz[i]);
         v.normal = dvec3(tx[i], ty[i], tz[i]);
         store_vertex(out[i], v, stream);

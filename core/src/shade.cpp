@@ -167,6 +167,19 @@ struct Lanes {
     double r[kLanes], g[kLanes], b[kLanes];
 };
 
+// x where c holds, else -0: a + only_if(c, x) is c ? a + x : a to the bit (a + -0 is a, even
+// for a = -0, which + 0 would not leave), but is summed in every lane. Picked in integer
+// bits, so that GCC does not turn it back into that select, whose lit-only update became
+// masked loads and stores, slow on AMD cores (a 400k frame ~4% slower).
+ZR_INLINE double only_if(bool c, double x) {
+    uint64_t bits;
+    std::memcpy(&bits, &x, sizeof bits);
+    const uint64_t keep = uint64_t(0) - uint64_t(c), sign = uint64_t(1) << 63;
+    bits = (bits & keep) | (sign & ~keep);
+    std::memcpy(&x, &bits, sizeof x);
+    return x;
+}
+
 // x^ns per lane, as specular_power.
 ZR_INLINE void power_lanes(int n, double *x, double ns) {
     if (ns <= 4096 && ns == std::floor(ns)) {
@@ -214,10 +227,10 @@ ZR_INLINE void light_lanes_body(const Frame &f, const zr_material &m, Lanes &s, 
         const double I[3] = {light.intensity.r, light.intensity.g, light.intensity.b};
         if (!(m.ks > 0)) {
             for (int i = 0; i < n; ++i) {
-                bool lit = ndl[i] > 0;  // unlit side, zero normal, or light at the point
-                s.r[i] = lit ? s.r[i] + I[0] * (kdC[0] * ndl[i]) : s.r[i];
-                s.g[i] = lit ? s.g[i] + I[1] * (kdC[1] * ndl[i]) : s.g[i];
-                s.b[i] = lit ? s.b[i] + I[2] * (kdC[2] * ndl[i]) : s.b[i];
+                const bool lit = ndl[i] > 0;  // unlit side, zero normal, or light at the point
+                s.r[i] += only_if(lit, I[0] * (kdC[0] * ndl[i]));
+                s.g[i] += only_if(lit, I[1] * (kdC[1] * ndl[i]));
+                s.b[i] += only_if(lit, I[2] * (kdC[2] * ndl[i]));
             }
             continue;
         }
@@ -236,12 +249,12 @@ ZR_INLINE void light_lanes_body(const Frame &f, const zr_material &m, Lanes &s, 
         power_lanes(n, x, m.ns);
         uint64_t lit_lanes = 0;
         for (int i = 0; i < n; ++i) {
-            bool lit = ndl[i] > 0;
+            const bool lit = ndl[i] > 0;
             lit_lanes += lit;
-            double spec = m.ks * x[i];
-            s.r[i] = lit ? s.r[i] + I[0] * (kdC[0] * ndl[i] + spec) : s.r[i];
-            s.g[i] = lit ? s.g[i] + I[1] * (kdC[1] * ndl[i] + spec) : s.g[i];
-            s.b[i] = lit ? s.b[i] + I[2] * (kdC[2] * ndl[i] + spec) : s.b[i];
+            const double spec = m.ks * x[i];
+            s.r[i] += only_if(lit, I[0] * (kdC[0] * ndl[i] + spec));
+            s.g[i] += only_if(lit, I[1] * (kdC[1] * ndl[i] + spec));
+            s.b[i] += only_if(lit, I[2] * (kdC[2] * ndl[i] + spec));
         }
         count.specular += lit_lanes;
     }

@@ -10,6 +10,7 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 import threading
 from pathlib import Path
 
@@ -505,6 +506,25 @@ def test_an_image_written_rows_at_a_time_is_the_same_file(fmt):
     np.testing.assert_array_equal(zraster.decode(whole, fmt), image)
     assert zraster.render_png(dict(lit_mesh(7, "blinn", "orthographic", 1), width=50, height=70)) == \
         zraster.encode(image, "png")
+
+
+def test_the_scratch_file_is_in_memory_only_where_there_is_room(monkeypatch, tmp_path):
+    image = zraster.render(dict(lit_mesh(7, "blinn", "orthographic", 1), width=50, height=70))
+    memory = tmp_path / "memory"
+    memory.mkdir()
+    monkeypatch.setattr(zraster.image, "_MEMORY_FS", str(memory))
+    room = os.statvfs(memory).f_bavail * os.statvfs(memory).f_frsize
+    assert zraster.image._scratch_dir(50, 70, 1) == (str(memory) if room >= 4 * 70 * 151 + (256 << 20) else None)
+    side = int((room // 12) ** 0.5) + 1  # four times its rawest file would not fit
+    assert zraster.image._scratch_dir(side, side, 1) is None
+    with zraster.image.ImageWriter("png", 50, 70) as out:
+        out.write(image)
+        assert out.finish() == zraster.encode(image, "png")
+        assert os.path.dirname(out._tmp.name) == (zraster.image._scratch_dir(50, 70, 1) or tempfile.gettempdir())
+    assert list(memory.iterdir()) == []  # the scratch file and its folder are gone
+    monkeypatch.setattr(zraster.image, "_MEMORY_FS", str(tmp_path / "none"))  # no such file system
+    assert zraster.image._scratch_dir(50, 70, 1) is None
+    assert zraster.encode(image, "png") == zraster.render_png(dict(lit_mesh(7, "blinn", "orthographic", 1), width=50, height=70))
 
 
 def test_a_writer_given_no_rows_says_nothing(capfd):

@@ -14,6 +14,24 @@ PNG_COMPRESSION = 1
 _PNG_FILTER_UP = 32
 
 
+# A file system in memory, for the encoder's scratch file when it has room to spare: a
+# 1080p PNG's write and read back cost ~2.6 ms more through /tmp on a disk (~10 ms stored).
+_MEMORY_FS = "/dev/shm"
+
+
+def _scratch_dir(width: int, height: int, item: int) -> str | None:
+    """Where the scratch file goes: the memory file system when it holds four times the
+    rawest file of this size and 256 MiB more (other renders write theirs too), else the
+    default temporary directory (None)."""
+    try:
+        fs = os.statvfs(_MEMORY_FS)
+    except OSError:  # none here (not Linux, or a container without it)
+        return None
+    room = fs.f_bavail * fs.f_frsize
+    rawest = height * (width * 3 * item + 1)
+    return _MEMORY_FS if os.access(_MEMORY_FS, os.W_OK) and room >= 4 * rawest + (256 << 20) else None
+
+
 def _oiio():
     import OpenImageIO  # imported on first use: it costs ~20 ms at start-up
 
@@ -61,10 +79,11 @@ class ImageWriter:
         elif fmt == "png":
             spec.attribute("png:compressionLevel", compression)
             spec.attribute("png:filter", _PNG_FILTER_UP)
-        # The Python bindings write only to files: encode into a private temporary one.
+        # The Python bindings write only to files: encode into a private temporary one, in
+        # memory where there is room.
         import tempfile  # here, not at import: it costs a cold start ~6 ms
 
-        self._tmp = tempfile.TemporaryDirectory(prefix="zraster-")
+        self._tmp = tempfile.TemporaryDirectory(prefix="zraster-", dir=_scratch_dir(width, height, self._dtype.itemsize))
         self._path = os.path.join(self._tmp.name, f"image.{fmt}")
         self._out = oiio.ImageOutput.create(self._path)
         if self._out is None:

@@ -84,8 +84,9 @@ dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 P, dvec3 N, Lightin
 
 namespace {
 
-// Perspective-correct weights of the owner triangle at sample (k, r).
-void sample_weights(const Frame &f, const Vertex *v[3], int64_t k, int64_t r, double w[3]) {
+// Perspective-correct weights of the owner triangle at sample (k, r). Inlined: called, its
+// weights went through memory, and a 400k frame took ~3% longer.
+ZR_INLINE void sample_weights(const Frame &f, const Vertex *v[3], int64_t k, int64_t r, double w[3]) {
     const int64_t step = f.step, offset = step / 2;
     const int64_t px = k * step + offset, py = r * step + offset;
     const Vertex *a[3] = {v[1], v[2], v[0]}, *b[3] = {v[2], v[0], v[1]};

@@ -8,18 +8,6 @@
 
 namespace zr {
 
-unsigned outcode(const dvec4 &c, double guard) {
-    unsigned o = 0;
-    if (c.z < -c.w) o |= kNear;  // inclusive near plane: z = -w is inside
-    if (c.z > c.w) o |= kFar;
-    if (c.x < -c.w) o |= kLeft;
-    if (c.x > c.w) o |= kRight;
-    if (c.y < -c.w) o |= kBottom;
-    if (c.y > c.w) o |= kTop;
-    if (!(std::fabs(c.x) <= guard * c.w && std::fabs(c.y) <= guard * c.w)) o |= kGuard;
-    return o;
-}
-
 namespace {
 
 double determinant_xyw(const dvec3 &a, const dvec3 &b, const dvec3 &c) {
@@ -181,7 +169,7 @@ int clip_triangle(Frame &f, const Placed &at, uint64_t t, uint8_t kind) {
         Vertex v;
         v.set_clip(c.clip);
         v.world = c.world, v.normal = c.normal;
-        v.code = uint8_t(outcode(c.clip, f.guard));
+        v.code = uint8_t(outcode_of(c.clip.x, c.clip.y, c.clip.z, c.clip.w, f.guard));
         project_vertex(f, v);  // sets the rest
         c.index = uint32_t(f.vertices.size());
         f.vertices.push_back(v);
@@ -244,31 +232,14 @@ void light_vertices(Frame &f, const std::vector<uint8_t> &sides) {
 
 }  // namespace
 
-// llround without the library call; |x| < 2^31 here, so x - t is exact.
-int32_t round_half_away(double x) {
-    int64_t t = int64_t(x);  // toward zero
-    double rest = x - double(t);
-    return int32_t(t + (rest >= 0.5) - (rest <= -0.5));
-}
-
 bool project_vertex(const Frame &f, Vertex &v) {
     v.inv_w = 1.0 / v.cw;
-    double half_w = f.width * 0.5 * kSubpixel, half_h = f.height * 0.5 * kSubpixel;
-    double x = (v.cx * v.inv_w + 1.0) * half_w, y = (1.0 - v.cy * v.inv_w) * half_h;
-    if (f.camera.ortho) {
-        const dmat4 &view = f.camera.view;  // depth = far - distance along the view axis
-        double z_view = view[0][2] * v.world.x + view[1][2] * v.world.y +
-                        view[2][2] * v.world.z + view[3][2];
-        v.depth = z_view + f.camera.far_plane;
-    } else {
-        v.depth = v.inv_w - 1.0 / f.camera.far_plane;
-    }
-    // Inside the guard band this always holds; only overflowed input breaks it.
-    const double limit = 1.5 * kGuardPixels * kSubpixel;  // keeps edge functions below 2^63
-    v.representable = std::fabs(x) <= limit && std::fabs(y) <= limit && std::isfinite(v.depth) &&
-                      std::isfinite(v.inv_w) && v.inv_w > 0;
-    v.X = v.representable ? round_half_away(x) : 0;
-    v.Y = v.representable ? round_half_away(y) : 0;
+    const double x = window_x(v.cx, v.inv_w, half_window(f.width)), y = window_y(v.cy, v.inv_w, half_window(f.height));
+    v.depth = f.camera.ortho ? ortho_depth(f, v.world.x, v.world.y, v.world.z)
+                             : perspective_depth(v.inv_w, 1.0 / f.camera.far_plane);
+    v.representable = representable_at(x, y, v.depth, v.inv_w);
+    v.X = v.representable ? int32_t(round_half_away(x)) : 0;
+    v.Y = v.representable ? int32_t(round_half_away(y)) : 0;
     v.x = x / kSubpixel, v.y = y / kSubpixel;
     return v.representable;
 }

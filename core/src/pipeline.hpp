@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -46,7 +47,7 @@ constexpr uint32_t kNoTriangle = 0xffffffffu;
 constexpr uint32_t kNoBands = 1;
 static_assert(ZR_MAX_IMAGE_SIDE / 16 < 0xffff, "band numbers fit 16 bits");
 
-// Which planes a clip-space point is beyond (clip.cpp's outcode).
+// Which planes a clip-space point is beyond (outcode_of).
 enum : unsigned {
     kNear = 1, kFar = 2, kLeft = 4, kRight = 8, kBottom = 16, kTop = 32,
     kGuard = 64,  // beyond the guard band: fixed point would overflow
@@ -284,6 +285,48 @@ inline void prefetch_corners(const Frame &f, const uint32_t v[3], uint32_t base,
     }
 }
 
+// ---- from clip space to the window -----------------------------------------
+// The arithmetic of outcodes and projection, for one vertex (outcode, project_vertex) and
+// for the transform's lanes alike, so that both give the same bits. No branches: inlined
+// into the lanes' loops, they still vectorize.
+
+// Which planes the clip-space point (cx, cy, cz, cw) is beyond.
+ZR_INLINE int64_t outcode_of(double cx, double cy, double cz, double cw, double guard) {
+    return int64_t(cz < -cw) * kNear | int64_t(cz > cw) * kFar |  // inclusive near plane: z = -w is inside
+           int64_t(cx < -cw) * kLeft | int64_t(cx > cw) * kRight | int64_t(cy < -cw) * kBottom |
+           int64_t(cy > cw) * kTop | int64_t(!((std::fabs(cx) <= guard * cw) & (std::fabs(cy) <= guard * cw))) * kGuard;
+}
+
+// The depth buffer's value: far minus the distance along the view axis (orthographic), or
+// 1/w - 1/far (perspective); 0 at the far plane, larger nearer.
+ZR_INLINE double ortho_depth(const Frame &f, double wx, double wy, double wz) {
+    const dmat4 &view = f.camera.view;
+    return (view[0][2] * wx + view[1][2] * wy + view[2][2] * wz + view[3][2]) + f.camera.far_plane;
+}
+ZR_INLINE double perspective_depth(double inv_w, double inv_far) { return inv_w - inv_far; }
+
+// Window x and y in 1/kSubpixel px, unsnapped, of a point with 1/w = inv_w; half is half
+// the window's width or height in those units (half_window).
+ZR_INLINE double half_window(int pixels) { return pixels * 0.5 * kSubpixel; }
+ZR_INLINE double window_x(double cx, double inv_w, double half) { return (cx * inv_w + 1.0) * half; }
+ZR_INLINE double window_y(double cy, double inv_w, double half) { return (1.0 - cy * inv_w) * half; }
+
+// Projected, finite and within the fixed-point range: inside the guard band this always
+// holds; only overflowed input breaks it.
+ZR_INLINE bool representable_at(double sx, double sy, double depth, double inv_w) {
+    const double limit = 1.5 * kGuardPixels * kSubpixel, most = std::numeric_limits<double>::max();  // edge functions below 2^63
+    return (std::fabs(sx) <= limit) & (std::fabs(sy) <= limit) & (std::fabs(depth) <= most) &
+           (std::fabs(inv_w) <= most) & (inv_w > 0);
+}
+
+// llround without the library call, for |x| < 2^31 (a representable coordinate, or 0):
+// x - t is exact. int32 truncation, which SIMD has; 64 bits out, so lanes stay 64-bit wide.
+ZR_INLINE int64_t round_half_away(double x) {
+    const int64_t t = int32_t(x);  // toward zero
+    const double rest = x - double(t);
+    return t + int64_t(rest >= 0.5) - int64_t(rest <= -0.5);
+}
+
 // ---- stages, in pipeline order -------------------------------------------
 void check_scene(const zr_scene &s);               // render.cpp
 // Every object's vertices to world and clip space; objects whose bounds miss the
@@ -292,7 +335,6 @@ void transform_objects(Frame &f);                  // transform.cpp
 // Back faces and the view volume; near/guard clipping; setup of what is left.
 void cull_and_clip(Frame &f);                      // clip.cpp
 bool project_vertex(const Frame &f, Vertex &v);    // clip.cpp
-unsigned outcode(const dvec4 &c, double guard);    // clip.cpp
 // Winds a triangle counter-clockwise, sets its bounds and counts it in the bands of its
 // share it covers: its band_span, kNoBands when it covers no sample.
 uint32_t setup_triangle(const Frame &f, Triangle &tri, Share &share);  // raster.cpp

@@ -11,7 +11,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <limits>
 #include <utility>
 #include <vector>
 
@@ -169,7 +168,7 @@ constexpr int kVertexLanes = 16;  // vertices transformed together: the loops ru
 // so that every copy gives the same bits; projected only where clip() will not cut them.
 ZR_INLINE void transform_lanes_body(const Frame &f, const Placed &at, const double *p, const double *nrm, int n,
                                     Vertex *out, bool stream) {
-    const dmat4 &M = at.model, &VP = f.camera.view_proj, &view = f.camera.view;
+    const dmat4 &M = at.model, &VP = f.camera.view_proj;
     const dmat3 &N = at.normal_to_world;
     double px[kVertexLanes], py[kVertexLanes], pz[kVertexLanes], nx[kVertexLanes], ny[kVertexLanes], nz[kVertexLanes];
     for (int i = 0; i < n; ++i) {
@@ -192,37 +191,28 @@ ZR_INLINE void transform_lanes_body(const Frame &f, const Placed &at, const doub
         tz[i] = N[0][2] * nx[i] + N[1][2] * ny[i] + N[2][2] * nz[i];
     }
     normalize_lanes(n, tx, ty, tz);
-    const double guard = f.guard, half_w = f.width * 0.5 * kSubpixel, half_h = f.height * 0.5 * kSubpixel;
-    const double limit = 1.5 * kGuardPixels * kSubpixel, inv_far = 1.0 / f.camera.far_plane, most = std::numeric_limits<double>::max();
     int64_t code[kVertexLanes], representable[kVertexLanes];  // all 64-bit lanes: the loop then vectorizes
     double inv_w[kVertexLanes], x[kVertexLanes], y[kVertexLanes], depth[kVertexLanes];
     int64_t X[kVertexLanes], Y[kVertexLanes];
     double iw[kVertexLanes], d[kVertexLanes];  // 1/w, and the depth in a loop per projection: no loop branches
     for (int i = 0; i < n; ++i) iw[i] = 1.0 / cw[i];
-    if (f.camera.ortho)  // far - distance along the view axis
-        for (int i = 0; i < n; ++i)
-            d[i] = (view[0][2] * wx[i] + view[1][2] * wy[i] + view[2][2] * wz[i] + view[3][2]) + f.camera.far_plane;
+    if (f.camera.ortho)
+        for (int i = 0; i < n; ++i) d[i] = ortho_depth(f, wx[i], wy[i], wz[i]);
     else
-        for (int i = 0; i < n; ++i) d[i] = iw[i] - inv_far;
-    for (int i = 0; i < n; ++i) {  // outcode(), then project_vertex() where it applies; | not ||: no branches
-        const double w = cw[i];
-        const int64_t c = int64_t(cz[i] < -w) * kNear | int64_t(cz[i] > w) * kFar | int64_t(cx[i] < -w) * kLeft |
-                          int64_t(cx[i] > w) * kRight | int64_t(cy[i] < -w) * kBottom | int64_t(cy[i] > w) * kTop |
-                          int64_t(!((std::fabs(cx[i]) <= guard * w) & (std::fabs(cy[i]) <= guard * w))) * kGuard;
+        for (int i = 0; i < n; ++i) d[i] = perspective_depth(iw[i], 1.0 / f.camera.far_plane);
+    const double guard = f.guard, half_w = half_window(f.width), half_h = half_window(f.height);
+    for (int i = 0; i < n; ++i) {  // outcode, then project_vertex's arithmetic where it applies
+        const int64_t c = outcode_of(cx[i], cy[i], cz[i], cw[i], guard);
         const bool projected = !(c & (kNear | kGuard));
-        const double sx = (cx[i] * iw[i] + 1.0) * half_w, sy = (1.0 - cy[i] * iw[i]) * half_h;
-        const bool fits = projected & (std::fabs(sx) <= limit) & (std::fabs(sy) <= limit) & (std::fabs(d[i]) <= most) &
-                          (std::fabs(iw[i]) <= most) & (iw[i] > 0);
+        const double sx = window_x(cx[i], iw[i], half_w), sy = window_y(cy[i], iw[i], half_h);
+        const bool fits = projected & representable_at(sx, sy, d[i], iw[i]);
         code[i] = c;
         representable[i] = fits;
         inv_w[i] = projected ? iw[i] : 0.0, depth[i] = projected ? d[i] : 0.0;
         x[i] = projected ? sx / kSubpixel : 0.0, y[i] = projected ? sy / kSubpixel : 0.0;
-        // round_half_away, of 0 where it does not fit
-        const double rx = fits ? sx : 0.0, ry = fits ? sy : 0.0;
-        const int64_t ix = int32_t(rx), iy = int32_t(ry);  // |rx| < 2^31: int32 truncation, which SIMD has
-        const double fx = rx - double(ix), fy = ry - double(iy);
-        X[i] = ix + int64_t(fx >= 0.5) - int64_t(fx <= -0.5);
-        Y[i] = iy + int64_t(fy >= 0.5) - int64_t(fy <= -0.5);
+        const double rx = fits ? sx : 0.0, ry = fits ? sy : 0.0;  // 0 where it does not fit
+        X[i] = round_half_away(rx);
+        Y[i] = round_half_away(ry);
     }
     for (int i = 0; i < n; ++i) {
         Vertex v;

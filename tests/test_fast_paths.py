@@ -395,6 +395,47 @@ def test_a_scene_of_base64_arrays_loads_as_the_slow_path_does():
         zraster.load(spoiled)
 
 
+def _binary(a: np.ndarray, **changes) -> dict:
+    return {"dtype": a.dtype.name, "shape": list(a.shape), "base64": base64.b64encode(a.tobytes()).decode(), **changes}
+
+
+@pytest.mark.parametrize("spoil", ["nan", "infinity", "huge but finite", "float32 infinity", "shape", "dtype",
+                                   "index", "extra key"])
+def test_binary_arrays_of_a_big_text_are_checked_as_the_slow_path_does(spoil):
+    rng = np.random.default_rng(12)
+    positions, triangles = rng.normal(size=(300, 3)), rng.integers(0, 300, (400, 3)).astype(np.uint32)
+    bad = {"positions": positions.copy(), "triangles": triangles.copy()}
+    changes = {}
+    if spoil in ("nan", "infinity", "huge but finite"):
+        bad["positions"][7, 1] = {"nan": np.nan, "infinity": -np.inf, "huge but finite": 1.5e308}[spoil]
+    elif spoil == "float32 infinity":
+        bad["positions"] = bad["positions"].astype(np.float32)
+        bad["positions"][9, 2] = np.inf
+    elif spoil == "index":
+        bad["triangles"][5, 2] = 300
+    elif spoil == "dtype":
+        bad["triangles"] = bad["triangles"].astype(np.float64)
+    mesh = {key: _binary(a) for key, a in bad.items()}
+    if spoil == "shape":
+        mesh["positions"]["shape"] = [299, 3]
+    elif spoil == "extra key":
+        mesh["triangles"]["order"] = "C"
+    good = {"mesh": {"positions": _binary(positions), "triangles": _binary(triangles)}}
+    text = json.dumps({"width": 32, "height": 24, "objects": [good] * 20 + [{"mesh": mesh}]}).encode()
+    assert len(text) > (1 << 16)  # the fast path runs, and hands the long strings on decoded
+    outcome = []
+    for doc in (text, json.loads(text)):
+        try:
+            outcome.append(zraster.load(doc).objects[20].positions.tolist())
+        except zraster.SceneError as e:
+            outcome.append(str(e))
+    assert outcome[0] == outcome[1]
+    if spoil == "huge but finite":
+        assert outcome[0][7][1] == 1.5e308
+    else:
+        assert outcome[0].startswith("objects[20].mesh.")
+
+
 @settings(max_examples=EXAMPLES * 8, deadline=None, derandomize=os.environ.get("ZRASTER_STRESS_RANDOM") is None)
 @given(st.one_of(st.binary(max_size=64).map(lambda b: base64.b64encode(b).decode()),
                  st.text(alphabet="ABCDab01+/=\n -_*", max_size=24)))

@@ -488,8 +488,17 @@ class _Reader:
     BINARY_DTYPES = {False: ("float32", "float64"), True: ("uint32",)}
     LITTLE_ENDIAN = {name: np.dtype(name).newbyteorder("<") for name in ("float32", "float64", "uint32")}
 
+    BINARY_KEYS = frozenset(("dtype", "shape", "base64"))
+
     def binary(self, value: Mapping, path: str, *, indices: bool) -> np.ndarray:
         """{"dtype", "shape": [N, 3], "base64"}: little-endian bytes, no JSON number parsing."""
+        if type(value) is dict and value.keys() == self.BINARY_KEYS:  # as the fast path hands it on: checked at once
+            dtype, shape, text = value["dtype"], value["shape"], value["base64"]
+            if (type(text) is Base64Text and dtype in self.BINARY_DTYPES[indices] and type(shape) is list
+                    and len(shape) == 2 and shape[1] == 3 and type(shape[0]) is int and shape[0] >= 0):
+                item = self.LITTLE_ENDIAN[dtype]
+                if len(text.decoded) == shape[0] * 3 * item.itemsize:
+                    return np.frombuffer(text.decoded, dtype=item).reshape(shape[0], 3)
         d = self.fields(value, path, ("dtype", "shape", "base64"))
         for key in ("dtype", "shape", "base64"):
             if key not in d:
@@ -537,7 +546,7 @@ class _Reader:
                 raise SceneError(f"{path}: must hold integer indices below 2^32 only, got {self.describe_dtype(arr)}")
             raise SceneError(f"{path}: must hold numbers only, got {self.describe_dtype(arr)}")
         if not indices:
-            if not np.isfinite(arr).all():
+            if arr.dtype.kind == "f" and not np.isfinite(arr).all():  # integers are finite
                 raise SceneError(f"{path}[{int(np.argwhere(~np.isfinite(arr))[0][0])}]: NaN or infinity is not allowed")
             return np.ascontiguousarray(arr, dtype=np.float64)
         return arr
@@ -550,7 +559,7 @@ class _Reader:
     def triangle_indices(self, value: Any, path: str, n_positions: int) -> np.ndarray:
         arr = self.array(value, path, indices=True)
         if arr.size:
-            low = int(arr.min())
+            low = 0 if arr.dtype.kind == "u" else int(arr.min())
             if low < 0:
                 row = int(np.argwhere(arr < 0)[0][0])
                 raise SceneError(f"{path}[{row}]: index {int(arr[row].min())} is negative")

@@ -341,13 +341,18 @@ void shade_row(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 
     uint32_t object = kNoTriangle;
     for (int64_t k = 0; k < f.sw; ++k) {
         uint32_t t = owner[k];
+        if (t == kNoTriangle) {  // a run of background at once (per sample, the look-ahead cost a 400k frame ~4%)
+            int64_t end = k + 1;
+            while (end < f.sw && owner[end] == kNoTriangle) ++end;
+            if (f.n > 1) std::fill(row + k, row + end, f.background);
+            for (int64_t j = end; j < std::min<int64_t>(f.sw, end + int64_t(kAheadCorners)); ++j)  // what it skipped
+                if (owner[j] != kNoTriangle) prefetch_corners(f, f.triangles[owner[j]].v, 0, true);
+            k = end - 1;
+            continue;
+        }
         const int64_t ahead_t = k + int64_t(kAhead), ahead_v = k + int64_t(kAheadCorners);
         if (ahead_t < f.sw && owner[ahead_t] != kNoTriangle) __builtin_prefetch(&f.triangles[owner[ahead_t]]);
         if (ahead_v < f.sw && owner[ahead_v] != kNoTriangle) prefetch_corners(f, f.triangles[owner[ahead_v]].v, 0, true);
-        if (t == kNoTriangle) {
-            if (f.n > 1) row[k] = f.background;
-            continue;
-        }
         b.samples_shaded++;
         if (!lanes) {
             row[k] = shade_sample(f, t, k, r, b.lighting);

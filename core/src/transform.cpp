@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 #include <utility>
 #include <vector>
@@ -148,17 +149,40 @@ void face_weighted_normals(Frame &f, const zr_object &o, dvec3 *n) {
 // Not into memory just allocated: the kernel zeroes each new page through the cache as it
 // faults it in, so plain stores hit, where streaming ones would write the page out twice
 // (a cold 400k-triangle render: transform ~10.4 ms streaming, ~8.8 ms not).
-void store_vertex(Vertex &dst, const Vertex &src, bool stream) {
 #if defined(__SSE2__)
-    if (stream) {
-        const __m128i *from = reinterpret_cast<const __m128i *>(&src);
-        __m128i *to = reinterpret_cast<__m128i *>(&dst);
-        for (size_t k = 0; k < sizeof(Vertex) / sizeof(__m128i); ++k) _mm_stream_si128(to + k, _mm_load_si128(from + k));
-        return;
-    }
-#endif
-    dst = src;
+ZR_INLINE void store_piece(void *to, __m128i piece, bool stream) {
+    if (stream) _mm_stream_si128(static_cast<__m128i *>(to), piece);
+    else _mm_store_si128(static_cast<__m128i *>(to), piece);
 }
+ZR_INLINE void store_piece(void *to, double lo, double hi, bool stream) {
+    store_piece(to, _mm_castpd_si128(_mm_set_pd(hi, lo)), stream);
+}
+#endif
+
+// The vertex written in its eight 16-byte pieces straight from the values: a Vertex built
+// on the stack and copied out made each piece's load wait for the smaller stores that
+// wrote it.
+ZR_INLINE void store_vertex(Vertex &dst, const Vertex &v, bool stream) {
+#if defined(__SSE2__)
+    char *to = reinterpret_cast<char *>(&dst);
+    store_piece(to, v.cx, v.cy, stream);
+    store_piece(to + 16, v.cw, v.x, stream);
+    store_piece(to + 32, v.y, v.depth, stream);
+    store_piece(to + 48, _mm_set_epi32(0, int32_t(v.code) | int32_t(v.representable) << 8, v.Y, v.X), stream);
+    store_piece(to + 64, v.cz, v.inv_w, stream);
+    store_piece(to + 80, v.world.x, v.world.y, stream);
+    store_piece(to + 96, v.world.z, v.normal.x, stream);
+    store_piece(to + 112, v.normal.y, v.normal.z, stream);
+#else
+    (void)stream;
+    dst = v;
+#endif
+}
+#if defined(__SSE2__)
+static_assert(offsetof(Vertex, X) == 48 && offsetof(Vertex, Y) == 52 && offsetof(Vertex, code) == 56 &&
+                  offsetof(Vertex, representable) == 57 && offsetof(Vertex, cz) == 64 && offsetof(Vertex, world) == 80,
+              "store_vertex writes this layout");
+#endif
 
 constexpr int kVertexLanes = 16;  // vertices transformed together: the loops run across them
 

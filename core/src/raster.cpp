@@ -23,15 +23,27 @@ struct Edge {
     int64_t bias;            // 0 on a top or left edge (E = 0 is covered), else -1
 };
 
-Edge make_edge(const Vertex &a, const Vertex &b, int64_t step, int64_t offset) {
+// E(p) of edge a->b at the point (px, py), in subpixels.
+int64_t edge_function(const Vertex &a, const Vertex &b, int64_t px, int64_t py) {
+    int64_t dx = b.X - a.X, dy = b.Y - a.Y;
+    return dx * (py - a.Y) - dy * (px - a.X);
+}
+
+// 0 on a top or left edge (E = 0 is covered), else -1.
+int64_t top_left_bias(const Vertex &a, const Vertex &b) {
     int64_t dx = b.X - a.X, dy = b.Y - a.Y;
     bool top = dy == 0 && dx > 0;  // horizontal, the triangle below it
     bool left = dy < 0;            // the triangle to its right
+    return (top || left) ? 0 : -1;
+}
+
+Edge make_edge(const Vertex &a, const Vertex &b, int64_t step, int64_t offset) {
+    int64_t dx = b.X - a.X, dy = b.Y - a.Y;
     Edge e;
     e.step_x = -dy * step;
     e.step_y = dx * step;
-    e.at_origin = dx * (offset - a.Y) - dy * (offset - a.X);
-    e.bias = (top || left) ? 0 : -1;
+    e.at_origin = edge_function(a, b, offset, offset);
+    e.bias = top_left_bias(a, b);
     return e;
 }
 
@@ -52,14 +64,19 @@ void raster_rows(const Frame &f, Band &b, uint32_t t, int64_t r_lo, int64_t r_hi
     const int64_t step = f.step, offset = step / 2;
     const int64_t k0 = tri.k0, k1 = tri.k1, band_r0 = int64_t(b.row0) * f.n;
 
+    // A box of one sample (half the triangles of a mesh finer than the grid): its coverage
+    // first, from the edge functions at that sample alone, and the edges' steps and the
+    // depth plane's divisions only if it is covered.
+    if (k0 == k1 && r_lo == r_hi) {
+        const int64_t px = k0 * step + offset, py = r_lo * step + offset;
+        for (int i = 0; i < 3; ++i) {
+            const Vertex &from = *v[(i + 1) % 3], &to = *v[(i + 2) % 3];  // edge i, as e[i] below
+            if (edge_function(from, to, px, py) + top_left_bias(from, to) < 0) return;
+        }
+    }
     // Edge i is opposite vertex i, so E_i / area is vertex i's barycentric weight.
     const Edge e[3] = {make_edge(*v[1], *v[2], step, offset), make_edge(*v[2], *v[0], step, offset),
                        make_edge(*v[0], *v[1], step, offset)};
-    // A box of one sample (half the triangles of a mesh finer than the grid): its coverage
-    // first, and the depth plane's divisions only if it is covered.
-    if (k0 == k1 && r_lo == r_hi)
-        for (const Edge &edge : e)
-            if (edge.at_origin + edge.step_y * r_lo + edge.step_x * k0 + edge.bias < 0) return;
     const DepthPlane q = depth_plane(*v[0], *v[1], *v[2]);
     // The depth plane per sample step: -A/C and -B/C, and its value at a sample.
     const double pitch = 1.0 / f.n, dq_dx = q.dq_dx * pitch, dq_dy = q.dq_dy * pitch;

@@ -395,8 +395,8 @@ def test_a_scene_of_base64_arrays_loads_as_the_slow_path_does():
         zraster.load(spoiled)
 
 
-def _binary(a: np.ndarray, **changes) -> dict:
-    return {"dtype": a.dtype.name, "shape": list(a.shape), "base64": base64.b64encode(a.tobytes()).decode(), **changes}
+def _binary(a: np.ndarray) -> dict:
+    return {"dtype": a.dtype.name, "shape": list(a.shape), "base64": base64.b64encode(a.tobytes()).decode()}
 
 
 @pytest.mark.parametrize("spoil", ["nan", "infinity", "huge but finite", "float32 infinity", "shape", "dtype",
@@ -405,7 +405,6 @@ def test_binary_arrays_of_a_big_text_are_checked_as_the_slow_path_does(spoil):
     rng = np.random.default_rng(12)
     positions, triangles = rng.normal(size=(300, 3)), rng.integers(0, 300, (400, 3)).astype(np.uint32)
     bad = {"positions": positions.copy(), "triangles": triangles.copy()}
-    changes = {}
     if spoil in ("nan", "infinity", "huge but finite"):
         bad["positions"][7, 1] = {"nan": np.nan, "infinity": -np.inf, "huge but finite": 1.5e308}[spoil]
     elif spoil == "float32 infinity":

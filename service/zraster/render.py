@@ -26,9 +26,8 @@ _SIMD_NAME = {v: k for k, v in SIMD.items()}
 
 class Stats(Record):
     """What one render did, stage by stage (see zr_stats in zraster.h): integer counts and
-    bytes, simd (the instruction set of the vertex transform and the lighting: "baseline", "avx2"
-    or "avx512") and the
-    seconds_ of each stage."""
+    bytes, simd (the instruction set of the vertex transform and the lighting: "baseline",
+    "avx2" or "avx512") and the seconds_ of each stage."""
 
     __slots__ = ("triangles_in", "objects_outside", "triangles_outside", "triangles_culled", "triangles_edge_on",
                  "triangles_clipped", "triangles_rasterized", "fragments_tested", "fragments_passed",
@@ -157,9 +156,10 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
 
     threads: the core's workers for this render, 0 for one per core; the image does not
     depend on it. debug_faces: draw every face, green where the cull mode keeps it, red
-    where it would be culled. simd: the instruction set of the vertex transform and the lighting, "auto" for the widest
-    this CPU has, or "baseline", "avx2", "avx512"; every one gives the same bits. The GIL
-    is released while the core runs, so Python threads render in parallel too.
+    where it would be culled. simd: the instruction set of the vertex transform and the
+    lighting, "auto" for the widest this CPU has, or "baseline", "avx2", "avx512"; every one
+    gives the same bits. The GIL is released while the core runs, so Python threads render
+    in parallel too.
 
     on_rows: called with each run of rows of the image that became final (a view of the
     uint8 image, top to bottom, every row once, one call at a time) on one of the core's

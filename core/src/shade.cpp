@@ -155,6 +155,8 @@ void store_pixels(const Frame &f, const zr_target &target, size_t first, const d
 namespace {
 
 constexpr int kLanes = kLightBatch;  // points lit together: the lighting loops run across them
+constexpr int kLaneVector = 4;       // doubles in an AVX2 vector; kLanes is a multiple of it
+static_assert(kLanes % kLaneVector == 0, "whole vectors of lanes");
 
 // Points of one object (Phong samples, Gouraud vertices, flat faces), as structure of
 // arrays so that the lighting loops compile to vector instructions; lane i ends up as
@@ -198,9 +200,22 @@ ZR_INLINE void power_lanes(int n, double *x, double ns) {
     for (int i = 0; i < n; ++i) x[i] = specular_power(x[i], ns);
 }
 
-// illuminate() across the lanes, the same operations in the same order per lane.
+// Fills the lanes from s.n up to a whole vector with copies of lane 0 and returns that
+// width: a loop's scalar remainder costs a lane what a vector costs four, and a row's run
+// of one object's samples is short (unpadded, the 400k frame's shading took ~3% longer).
+ZR_INLINE int pad_lanes(Lanes &s) {
+    const int width = (s.n + kLaneVector - 1) / kLaneVector * kLaneVector;
+    for (int i = s.n; i < width; ++i) {
+        s.px[i] = s.px[0], s.py[i] = s.py[0], s.pz[i] = s.pz[0];
+        s.nx[i] = s.nx[0], s.ny[i] = s.ny[0], s.nz[i] = s.nz[0];
+    }
+    return width;
+}
+
+// illuminate() across the lanes, the same operations in the same order per lane; lanes
+// are independent, so the copies padding the last vector change none of the others.
 ZR_INLINE void light_lanes_body(const Frame &f, const zr_material &m, Lanes &s, LightingCount &count) {
-    const int n = s.n;
+    const int filled = s.n, n = pad_lanes(s);  // n: the loops' width
     const bool blinn = f.scene.specular == ZR_SPEC_BLINN;
     const double C[3] = {m.color[0], m.color[1], m.color[2]};
     const double kdC[3] = {m.kd * C[0], m.kd * C[1], m.kd * C[2]};
@@ -215,7 +230,7 @@ ZR_INLINE void light_lanes_body(const Frame &f, const zr_material &m, Lanes &s, 
     }
     const double ambient[3] = {m.ka * f.ambient.r * C[0], m.ka * f.ambient.g * C[1], m.ka * f.ambient.b * C[2]};
     for (int i = 0; i < n; ++i) s.r[i] = ambient[0], s.g[i] = ambient[1], s.b[i] = ambient[2];
-    count.evaluations += uint64_t(n);
+    count.evaluations += uint64_t(filled);
     for (const PointLight &light : f.lights) {
         if (light.directional) {
             for (int i = 0; i < n; ++i) lx[i] = light.to_light.x, ly[i] = light.to_light.y, lz[i] = light.to_light.z;
@@ -249,9 +264,9 @@ ZR_INLINE void light_lanes_body(const Frame &f, const zr_material &m, Lanes &s, 
         }
         power_lanes(n, x, m.ns);
         uint64_t lit_lanes = 0;
+        for (int i = 0; i < filled; ++i) lit_lanes += ndl[i] > 0;
         for (int i = 0; i < n; ++i) {
             const bool lit = ndl[i] > 0;
-            lit_lanes += lit;
             const double spec = m.ks * x[i];
             s.r[i] += only_if(lit, I[0] * (kdC[0] * ndl[i] + spec));
             s.g[i] += only_if(lit, I[1] * (kdC[1] * ndl[i] + spec));

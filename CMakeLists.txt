@@ -37,4 +37,28 @@ if(SKBUILD)
   # The package finds these next to its modules through importlib.resources.
   install(TARGETS zraster LIBRARY DESTINATION zraster)
   install(FILES core/include/zraster.h ${_zr_ffi} DESTINATION zraster)
+
+  # zlib-ng's zlib-compatible library, which `zraster serve` preloads in zlib's place: its
+  # level 2 deflates the 1080p PNG in ~36 ms where zlib's level 1 takes ~54, and smaller
+  # (docs/performance.md). The source is the one bundled in the zlib-ng package's sdist on
+  # PyPI; off (-C cmake.define.ZR_ZLIB_NG=OFF) the service keeps the system's zlib.
+  option(ZR_ZLIB_NG "Build zlib-ng (zlib-compatible) into the package for zraster serve" ON)
+  if(ZR_ZLIB_NG AND CMAKE_SYSTEM_NAME STREQUAL "Linux")
+    include(ExternalProject)
+    set(_zr_zlib_ng ${CMAKE_CURRENT_BINARY_DIR}/zlib-ng/libz.so.1)
+    ExternalProject_Add(zlib_ng
+      URL https://files.pythonhosted.org/packages/25/c8/2914b13c7972dccf8774947ffe781b761b483aa190e55a4aa89886982daa/zlib_ng-1.1.0.tar.gz
+      URL_HASH SHA256=08a3a8468d4f130e3dc80d28ec42fcc7a878a57dfed616233e791066327d78a3
+      DOWNLOAD_EXTRACT_TIMESTAMP ON
+      SOURCE_SUBDIR src/zlib_ng/zlib-ng  # zlib-ng 2.3.3
+      CMAKE_ARGS -DCMAKE_BUILD_TYPE=Release -DCMAKE_C_COMPILER=${CMAKE_C_COMPILER}
+                 -DCMAKE_INSTALL_PREFIX=<INSTALL_DIR> -DCMAKE_INSTALL_LIBDIR=lib -DBUILD_SHARED_LIBS=ON
+                 -DZLIB_COMPAT=ON -DWITH_RUNTIME_CPU_DETECTION=ON -DWITH_NATIVE_INSTRUCTIONS=OFF
+                 -DZLIB_ENABLE_TESTS=OFF -DZLIBNG_ENABLE_TESTS=OFF -DWITH_GTEST=OFF
+      INSTALL_COMMAND ${CMAKE_COMMAND} --build <BINARY_DIR> --target install
+      # the library itself under its soname: the install has that name as a symbolic link
+      COMMAND ${CMAKE_COMMAND} -E copy <INSTALL_DIR>/lib/libz.so.1 ${_zr_zlib_ng}
+      BUILD_BYPRODUCTS ${_zr_zlib_ng})
+    install(FILES ${_zr_zlib_ng} DESTINATION zraster/zlib-ng)
+  endif()
 endif()

@@ -24,6 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import zlib
 from pathlib import Path
 
 # One BLAS thread: the matrix products that prepare llvmpipe's arrays would otherwise
@@ -33,6 +34,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import zraster  # noqa: E402
+from zraster.cli import ZLIB_NG  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 import reference  # noqa: E402  (its look_at and perspective, the same matrices as glm's)
@@ -182,6 +184,20 @@ class Llvmpipe:
 
 
 # ---- measurements -------------------------------------------------------------------
+
+def png_levels(image: np.ndarray, reps: int) -> list[tuple[int, float, int]]:
+    """(level, median seconds, bytes) of the image as PNG, per zlib level."""
+    return [(level, _median(lambda: zraster.encode(image, "png", compression=level), reps),
+             len(zraster.encode(image, "png", compression=level))) for level in (0, 1, 2, 3, 6, 9)]
+
+
+PNG_LEVELS = """
+import json, sys, zlib
+import numpy as np
+import bench.speed as speed
+print(json.dumps([zlib.ZLIB_RUNTIME_VERSION, speed.png_levels(np.load(sys.argv[1]), int(sys.argv[2]))]))
+"""
+
 
 def _median(f, reps: int) -> float:
     times = []
@@ -444,8 +460,15 @@ def measure(quick: bool, reps: int) -> dict:
     image = zraster.render(scenes(False)["200 spheres scattered in depth (400k, 1920x1080)"]) if not quick else \
         zraster.render(next(iter(scenes(True).values())))
     n = max(3, reps // 2)
-    results["png"] = [(level, _median(lambda: zraster.encode(image, "png", compression=level), n),
-                       len(zraster.encode(image, "png", compression=level))) for level in (0, 1, 2, 3, 6, 9)]
+    results["png"] = {zlib.ZLIB_RUNTIME_VERSION: png_levels(image, n)}
+    if ZLIB_NG.is_file():  # as zraster serve encodes: with the package's zlib-ng preloaded
+        with tempfile.TemporaryDirectory() as tmp:
+            np.save(os.path.join(tmp, "image.npy"), image)
+            out = subprocess.run([sys.executable, "-c", PNG_LEVELS, os.path.join(tmp, "image.npy"), str(n)],
+                                 env=dict(os.environ, LD_PRELOAD=str(ZLIB_NG)), cwd=Path(__file__).resolve().parent.parent,
+                                 capture_output=True, text=True, check=True)
+        version, levels = json.loads(out.stdout)
+        results["png"][version] = [tuple(row) for row in levels]
     results["sweeps"] = sweeps(quick, max(3, reps // 2))
     return results
 
@@ -492,7 +515,8 @@ def report(r: dict) -> str:
                                                       for p in names) + " |")
     lines += ["", "POST /render to `zraster serve`, each client over one kept-alive HTTP connection: the scene as a "
                   "client sends it (primitives, or written out as meshes in JSON lists or base64 arrays), PNG at the "
-                  "default zlib level 1 unless `?compression=0` (stored: ~10x the bytes). Medians of --reps requests "
+                  f"default zlib level {zraster.image.PNG_COMPRESSION} (zlib-ng, which the service preloads) unless "
+                  "`?compression=0` (stored: ~10x the bytes). Medians of --reps requests "
                   "after one unmeasured, the two clients alternating. The ratio is the standard library's "
                   "`http.client`, which leaves the time to the server; httpx, written in Python throughout, adds its "
                   "own parsing of the request and the response. The core frame is the first table's (a frame timed "
@@ -511,9 +535,14 @@ def report(r: dict) -> str:
                   "| stage | ms | memory MB |", "| --- | ---: | ---: |"]
         lines += [f"| {stage} | {sec * 1e3:.1f} | {_mb(mem)} |" for stage, (sec, mem) in s["stages"].items()]
     lines += ["", f"Peak resident memory of the benchmark process: {r['peak_rss_mb']:.0f} MB.",
-              "", "PNG of the 1080p frame by OpenImageIO, zlib level against time and size (the service's default is 1):",
-              "", "| level | ms | kB |", "| ---: | ---: | ---: |"]
-    lines += [f"| {level} | {sec * 1e3:.1f} | {size / 1e3:.0f} |" for level, sec, size in r["png"]]
+              "", f"PNG of the 1080p frame by OpenImageIO, zlib level against time and size (the default is "
+                  f"{zraster.image.PNG_COMPRESSION}), with the system's zlib and with the package's zlib-ng, which "
+                  "`zraster serve` preloads:",
+              "", "| level | " + " | ".join(f"{v} ms | kB" for v in r["png"]) + " |",
+              "| ---: |" + " ---: | ---: |" * len(r["png"])]
+    rows = zip(*r["png"].values())
+    lines += [f"| {row[0][0]} | " + " | ".join(f"{sec * 1e3:.1f} | {size / 1e3:.0f}" for _, sec, size in row) + " |"
+              for row in rows]
     lines += ["", f"Empty 1920x1080 scene: {r['empty_1080p'] * 1e3:.2f} ms; allocating and zeroing an RGBA8 + float "
                   f"depth 1080p buffer (numpy): {r['memset_1080p'] * 1e3:.2f} ms; ratio {r['empty_1080p'] / r['memset_1080p']:.1f}."]
     return "\n".join(lines)

@@ -9,6 +9,7 @@ import socket
 import subprocess
 import sys
 import time
+import zlib
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from fastapi.testclient import TestClient
 import zraster
 from scenes import lit_spheres
 from zraster.app import Settings, create_app
+from zraster.cli import ZLIB_NG
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 SMALL = Settings(max_body_bytes=200_000, max_side=512, max_samples=300_000, max_triangles=5_000)
@@ -78,7 +80,8 @@ def test_convert(client):
 
 def test_health_and_version(client):
     assert client.get("/healthz").json() == {"status": "ok"}
-    assert client.get("/version").json() == {"package": zraster.__version__, "core": zraster.CORE_VERSION}
+    assert client.get("/version").json() == {"package": zraster.__version__, "core": zraster.CORE_VERSION,
+                                             "zlib": zlib.ZLIB_RUNTIME_VERSION}
 
 
 ERRORS = [
@@ -173,6 +176,18 @@ def test_live_server_png_matches_render(server):
     r = httpx.post(server + "/render", json=doc, timeout=30)
     assert r.status_code == 200
     np.testing.assert_array_equal(zraster.decode(r.content, "png"), zraster.render(doc))
+
+
+@pytest.mark.skipif(not ZLIB_NG.is_file(), reason="the package was built without zlib-ng (ZR_ZLIB_NG=OFF)")
+def test_zraster_serve_deflates_with_the_packages_zlib_ng(server, monkeypatch):
+    assert httpx.get(server + "/version", timeout=10).json()["zlib"].endswith(".zlib-ng")
+    monkeypatch.setenv("ZRASTER_SYSTEM_ZLIB", "1")  # the way out: the system's zlib, as in this process
+    proc, url = start_server()
+    try:
+        assert httpx.get(url + "/version", timeout=10).json()["zlib"] == zlib.ZLIB_RUNTIME_VERSION
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
 
 
 def test_live_server_exr_is_float(server):

@@ -15,6 +15,7 @@ import os
 import re
 import threading
 import time
+import zlib
 from contextlib import asynccontextmanager, contextmanager
 from dataclasses import dataclass, fields
 from typing import Literal
@@ -394,8 +395,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def healthz() -> dict:
         return {"status": "ok"}
 
-    @app.get("/version", summary="Package and core versions")
+    @app.get("/version", summary="Package, core and zlib versions")
     def version() -> dict:
-        return {"package": __version__, "core": CORE_VERSION}
+        # zlib: the one PNG is deflated with, "...zlib-ng" where `zraster serve` preloaded the package's
+        return {"package": __version__, "core": CORE_VERSION, "zlib": zlib.ZLIB_RUNTIME_VERSION}
 
     return app

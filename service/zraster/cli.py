@@ -10,6 +10,26 @@ from pathlib import Path
 
 SUFFIXES = {".png": "png", ".exr": "exr", ".tif": "tiff", ".tiff": "tiff"}
 
+# zlib-ng's zlib-compatible library, built into the package (CMakeLists.txt).
+ZLIB_NG = Path(__file__).resolve().parent / "zlib-ng" / "libz.so.1"
+
+
+def _preload_zlib_ng() -> None:
+    """Start this command again with the package's zlib-ng preloaded in zlib's place (Linux):
+    OpenImageIO's PNG writer, Python's zlib and every other zlib user of the process then
+    share that one library, which deflates the service's PNGs faster and smaller. Left as it
+    is where the package has none, with ZRASTER_SYSTEM_ZLIB=1, or if starting again fails."""
+    if not sys.platform.startswith("linux") or not ZLIB_NG.is_file() or os.environ.get("ZRASTER_SYSTEM_ZLIB") == "1":
+        return
+    preload = os.environ.get("LD_PRELOAD", "")
+    if str(ZLIB_NG) in preload.replace(":", " ").split():
+        return  # this is the new start
+    env = dict(os.environ, LD_PRELOAD=f"{preload} {ZLIB_NG}".strip())  # after a sanitizer's, which must come first
+    try:
+        os.execve(sys.executable, sys.orig_argv, env)
+    except OSError:
+        pass
+
 
 def _serve(args) -> int:
     import uvicorn
@@ -169,6 +189,8 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    if argv is None and args.command == "serve":  # the command line's own process, which it can start again
+        _preload_zlib_ng()
     return args.run(args)
 
 

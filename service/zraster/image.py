@@ -8,9 +8,11 @@ import numpy as np
 
 FORMATS = {"png": "image/png", "tiff": "image/tiff", "exr": "image/x-exr"}
 
-# zlib level 1 with the "up" filter: at 1920x1080 it encodes in ~29 ms against ~140 ms for
-# OpenImageIO's default (level 6, adaptive filters), for files ~18% larger (bench in the notes).
-PNG_COMPRESSION = 1
+# zlib level 2 with the "up" filter. The 1080p frame of the 400k scene: with zlib-ng, which
+# `zraster serve` preloads, ~32 ms for 556 kB (level 1: ~20 ms but 812 kB); with the
+# system's zlib 1.2.13 ~53 ms for 580 kB (level 1: ~48 ms, 603 kB; OpenImageIO's default,
+# level 6 with adaptive filters, ~140 ms).
+PNG_COMPRESSION = 2
 _PNG_FILTER_UP = 32
 
 

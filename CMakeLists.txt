@@ -39,7 +39,7 @@ if(SKBUILD)
   install(FILES core/include/zraster.h ${_zr_ffi} DESTINATION zraster)
 
   # zlib-ng's zlib-compatible library, which `zraster serve` preloads in zlib's place: its
-  # level 2 deflates the 1080p PNG in ~36 ms where zlib's level 1 takes ~54, and smaller
+  # level 2 deflates the 1080p PNG in ~32 ms where zlib's level 1 takes ~48, and smaller
   # (docs/performance.md). The source is the one bundled in the zlib-ng package's sdist on
   # PyPI; off (-C cmake.define.ZR_ZLIB_NG=OFF) the service keeps the system's zlib.
   option(ZR_ZLIB_NG "Build zlib-ng (zlib-compatible) into the package for zraster serve" ON)

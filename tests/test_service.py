@@ -23,6 +23,7 @@ from fastapi.testclient import TestClient
 import zraster
 from scenes import lit_spheres
 from zraster.app import Settings, create_app
+from zraster import cli
 from zraster.cli import ZLIB_NG
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -188,6 +189,25 @@ def test_zraster_serve_deflates_with_the_packages_zlib_ng(server, monkeypatch):
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="LD_PRELOAD is Linux's")
+def test_serve_starts_again_once_with_zlib_ng_after_any_other_preload(tmp_path, monkeypatch):
+    library = tmp_path / "libz.so.1"
+    library.write_bytes(b"")
+    started = []
+    monkeypatch.setattr(cli, "ZLIB_NG", library)
+    monkeypatch.setattr(os, "execve", lambda path, argv, env: started.append((argv, env["LD_PRELOAD"])))
+    monkeypatch.delenv("ZRASTER_SYSTEM_ZLIB", raising=False)
+    monkeypatch.setenv("LD_PRELOAD", "/usr/lib/libasan.so")  # a sanitizer's must stay first
+    cli._preload_zlib_ng()
+    assert started == [(sys.orig_argv, f"/usr/lib/libasan.so {library}")]
+    monkeypatch.setenv("LD_PRELOAD", started[0][1])  # the new start itself
+    cli._preload_zlib_ng()
+    monkeypatch.setenv("ZRASTER_SYSTEM_ZLIB", "1")
+    monkeypatch.delenv("LD_PRELOAD")
+    cli._preload_zlib_ng()
+    assert len(started) == 1
 
 
 def test_live_server_exr_is_float(server):

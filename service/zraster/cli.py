@@ -19,7 +19,8 @@ def _preload_zlib_ng() -> None:
     OpenImageIO's PNG writer, Python's zlib and every other zlib user of the process then
     share that one library, which deflates the service's PNGs faster and smaller. Left as it
     is where the package has none, with ZRASTER_SYSTEM_ZLIB=1, or if starting again fails."""
-    if not sys.platform.startswith("linux") or not ZLIB_NG.is_file() or os.environ.get("ZRASTER_SYSTEM_ZLIB") == "1":
+    if (not sys.platform.startswith("linux") or not ZLIB_NG.is_file() or os.environ.get("ZRASTER_SYSTEM_ZLIB") == "1"
+            or any(c in str(ZLIB_NG) for c in " :")):  # LD_PRELOAD splits paths at both
         return
     preload = os.environ.get("LD_PRELOAD", "")
     if str(ZLIB_NG) in preload.replace(":", " ").split():

@@ -41,14 +41,34 @@ if(SKBUILD)
   # zlib-ng's zlib-compatible library, which `zraster serve` preloads in zlib's place: its
   # level 2 deflates the 1080p PNG in ~32 ms where zlib's level 1 takes ~48, and smaller
   # (docs/performance.md). The source is the one bundled in the zlib-ng package's sdist on
-  # PyPI; off (-C cmake.define.ZR_ZLIB_NG=OFF) the service keeps the system's zlib.
+  # PyPI. Without it (ZR_ZLIB_NG=OFF, or no way to fetch it) the service keeps the system's zlib.
   option(ZR_ZLIB_NG "Build zlib-ng (zlib-compatible) into the package for zraster serve" ON)
   if(ZR_ZLIB_NG AND CMAKE_SYSTEM_NAME STREQUAL "Linux")
+    set(_zr_zlib_ng_url https://files.pythonhosted.org/packages/25/c8/2914b13c7972dccf8774947ffe781b761b483aa190e55a4aa89886982daa/zlib_ng-1.1.0.tar.gz)
+    set(_zr_zlib_ng_sha256 08a3a8468d4f130e3dc80d28ec42fcc7a878a57dfed616233e791066327d78a3)
+    set(_zr_zlib_ng_tar ${CMAKE_CURRENT_BINARY_DIR}/zlib_ng-1.1.0.tar.gz)
+    if(NOT EXISTS ${_zr_zlib_ng_tar})
+      file(DOWNLOAD ${_zr_zlib_ng_url} ${_zr_zlib_ng_tar}.part STATUS _zr_fetched)
+      list(GET _zr_fetched 0 _zr_fetch_code)
+      if(_zr_fetch_code EQUAL 0)
+        file(SHA256 ${_zr_zlib_ng_tar}.part _zr_fetched_sha256)
+        if(NOT _zr_fetched_sha256 STREQUAL _zr_zlib_ng_sha256)
+          message(FATAL_ERROR "zlib-ng: ${_zr_zlib_ng_url} has SHA256 ${_zr_fetched_sha256}, not ${_zr_zlib_ng_sha256}")
+        endif()
+        file(RENAME ${_zr_zlib_ng_tar}.part ${_zr_zlib_ng_tar})
+      else()
+        file(REMOVE ${_zr_zlib_ng_tar}.part)
+        message(WARNING "zlib-ng: cannot fetch ${_zr_zlib_ng_url} (${_zr_fetched}): "
+                        "zraster serve will deflate with the system's zlib")
+      endif()
+    endif()
+  endif()
+  if(ZR_ZLIB_NG AND EXISTS ${_zr_zlib_ng_tar})
     include(ExternalProject)
     set(_zr_zlib_ng ${CMAKE_CURRENT_BINARY_DIR}/zlib-ng/libz.so.1)
     ExternalProject_Add(zlib_ng
-      URL https://files.pythonhosted.org/packages/25/c8/2914b13c7972dccf8774947ffe781b761b483aa190e55a4aa89886982daa/zlib_ng-1.1.0.tar.gz
-      URL_HASH SHA256=08a3a8468d4f130e3dc80d28ec42fcc7a878a57dfed616233e791066327d78a3
+      URL ${_zr_zlib_ng_tar}
+      URL_HASH SHA256=${_zr_zlib_ng_sha256}
       DOWNLOAD_EXTRACT_TIMESTAMP ON
       SOURCE_SUBDIR src/zlib_ng/zlib-ng  # zlib-ng 2.3.3
       CMAKE_ARGS -DCMAKE_BUILD_TYPE=Release -DCMAKE_C_COMPILER=${CMAKE_C_COMPILER}

@@ -24,7 +24,6 @@ import zraster
 from scenes import lit_spheres
 from zraster.app import Settings, create_app
 from zraster import cli
-from zraster.cli import ZLIB_NG
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 SMALL = Settings(max_body_bytes=200_000, max_side=512, max_samples=300_000, max_triangles=5_000)
@@ -179,7 +178,7 @@ def test_live_server_png_matches_render(server):
     np.testing.assert_array_equal(zraster.decode(r.content, "png"), zraster.render(doc))
 
 
-@pytest.mark.skipif(not ZLIB_NG.is_file(), reason="the package was built without zlib-ng (ZR_ZLIB_NG=OFF)")
+@pytest.mark.skipif(not cli.ZLIB_NG.is_file(), reason="the package was built without zlib-ng (ZR_ZLIB_NG=OFF, or no source to fetch)")
 def test_zraster_serve_deflates_with_the_packages_zlib_ng(server, monkeypatch):
     assert httpx.get(server + "/version", timeout=10).json()["zlib"].endswith(".zlib-ng")
     monkeypatch.setenv("ZRASTER_SYSTEM_ZLIB", "1")  # the way out: the system's zlib, as in this process

@@ -397,7 +397,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.get("/version", summary="Package, core and zlib versions")
     def version() -> dict:
-        # zlib: the one PNG is deflated with, "...zlib-ng" where `zraster serve` preloaded the package's
+        # zlib: the one PNGs are deflated with, "...zlib-ng" where `zraster serve` preloaded the package's
         return {"package": __version__, "core": CORE_VERSION, "zlib": zlib.ZLIB_RUNTIME_VERSION}
 
     return app

@@ -34,7 +34,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import zraster  # noqa: E402
-from zraster.cli import ZLIB_NG  # noqa: E402
+from zraster.cli import ZLIB_NG, with_zlib_ng  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 import reference  # noqa: E402  (its look_at and perspective, the same matrices as glm's)
@@ -465,7 +465,7 @@ def measure(quick: bool, reps: int) -> dict:
         with tempfile.TemporaryDirectory() as tmp:
             np.save(os.path.join(tmp, "image.npy"), image)
             out = subprocess.run([sys.executable, "-c", PNG_LEVELS, os.path.join(tmp, "image.npy"), str(n)],
-                                 env=dict(os.environ, LD_PRELOAD=str(ZLIB_NG)), cwd=Path(__file__).resolve().parent.parent,
+                                 env=with_zlib_ng(os.environ), cwd=Path(__file__).resolve().parent.parent,
                                  capture_output=True, text=True, check=True)
         version, levels = json.loads(out.stdout)
         results["png"][version] = [tuple(row) for row in levels]

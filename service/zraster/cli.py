@@ -14,6 +14,11 @@ SUFFIXES = {".png": "png", ".exr": "exr", ".tif": "tiff", ".tiff": "tiff"}
 ZLIB_NG = Path(__file__).resolve().parent / "zlib-ng" / "libz.so.1"
 
 
+def with_zlib_ng(env) -> dict:
+    """env with the package's zlib-ng appended to LD_PRELOAD, after a sanitizer's, which must come first."""
+    return dict(env, LD_PRELOAD=f"{env.get('LD_PRELOAD', '')} {ZLIB_NG}".strip())
+
+
 def _preload_zlib_ng() -> None:
     """Start this command again with the package's zlib-ng preloaded in zlib's place (Linux):
     OpenImageIO's PNG writer, Python's zlib and every other zlib user of the process then
@@ -22,12 +27,10 @@ def _preload_zlib_ng() -> None:
     if (not sys.platform.startswith("linux") or not ZLIB_NG.is_file() or os.environ.get("ZRASTER_SYSTEM_ZLIB") == "1"
             or any(c in str(ZLIB_NG) for c in " :")):  # LD_PRELOAD splits paths at both
         return
-    preload = os.environ.get("LD_PRELOAD", "")
-    if str(ZLIB_NG) in preload.replace(":", " ").split():
+    if str(ZLIB_NG) in os.environ.get("LD_PRELOAD", "").replace(":", " ").split():
         return  # this is the new start
-    env = dict(os.environ, LD_PRELOAD=f"{preload} {ZLIB_NG}".strip())  # after a sanitizer's, which must come first
     try:
-        os.execve(sys.executable, sys.orig_argv, env)
+        os.execve(sys.executable, sys.orig_argv, with_zlib_ng(os.environ))
     except OSError:
         pass
 

@@ -259,9 +259,11 @@ void cull_and_clip(Frame &f) {
     const bool gouraud = f.scene.shading == ZR_SHADE_GOURAUD, flat = f.scene.shading == ZR_SHADE_FLAT;
     std::vector<uint8_t> sides(gouraud ? f.vertices.size() : 0);
     // A share's drawn and clipped triangles fill the slots from its first on, in order:
-    // the shares write without waiting for each other, and the slots dropped faces
-    // leave at a share's end are never touched (about half the pages when back faces
-    // are culled). Fans of clipped triangles go after the slots; room for some is reserved.
+    // the shares write without waiting for each other, and the slots left at a share's
+    // end by dropped faces, and by faces whose box holds no sample, are never touched
+    // (about half the pages when back faces are culled; a quarter of a 1M-triangle mesh
+    // finer than the pixels). Fans of clipped triangles go after the slots; room for some
+    // is reserved.
     f.kind.resize(total);
     f.triangles.reserve(total + total / 8 + 64);
     f.triangles.resize(total);
@@ -303,7 +305,12 @@ void cull_and_clip(Frame &f) {
                 out.back = (k & kBack) != 0;
                 out.culled = (k & kCulled) != 0;
                 count.drawn++;
-                f.band_span[slot] = setup_triangle(f, out, share);
+                const uint32_t span = setup_triangle(f, out, share);
+                if (span == kNoBands && !flat) {  // a box with no sample in it: its slot goes to the next
+                    f.kind[t] = kDrop;            // as bin_triangles counts the slots
+                    continue;
+                }
+                f.band_span[slot] = span;
                 if (flat) {
                     const FacePoint p = flat_point(f, at, t, k & kBack);
                     faces.add(f.scene.objects[at.object].material, p.centroid, p.normal, &f.flat_color[slot]);

@@ -154,8 +154,8 @@ int clip_triangle(Frame &f, const Placed &at, uint64_t t, uint8_t kind) {
     unsigned any = 0;
     for (int k = 0; k < 3; ++k) {
         uint32_t i = at.first_vertex + tri[k];
-        const Vertex &v = f.vertices[i];
-        poly.c[k] = {v.clip(), v.world, v.normal, gouraud ? f.vertex_color[i].side[side] : dvec3(0), i};
+        const VertexRest &r = f.rest[i];
+        poly.c[k] = {clip_position(f.vertices[i], r), r.world, r.normal, gouraud ? f.vertex_color[i].side[side] : dvec3(0), i};
         any |= f.vertices[i].code;
     }
     poly.n = 3;
@@ -167,12 +167,14 @@ int clip_triangle(Frame &f, const Placed &at, uint64_t t, uint8_t kind) {
         Corner &c = poly.c[k];
         if (c.index != kNoTriangle) continue;  // an original vertex inside every plane: projected
         Vertex v;
-        v.set_clip(c.clip);
-        v.world = c.world, v.normal = c.normal;
+        VertexRest r;
+        v.cx = c.clip.x, v.cy = c.clip.y, r.cz = c.clip.z, v.cw = c.clip.w;
+        r.world = c.world, r.normal = c.normal;
         v.code = uint8_t(outcode_of(c.clip.x, c.clip.y, c.clip.z, c.clip.w, f.guard));
-        project_vertex(f, v);  // sets the rest
+        project_vertex(f, v, r);  // sets the rest
         c.index = uint32_t(f.vertices.size());
         f.vertices.push_back(v);
+        f.rest.push_back(r);
         if (gouraud) f.vertex_color.push_back({{c.color, c.color}});
     }
     for (int k = 0; k < poly.n; ++k)
@@ -202,8 +204,8 @@ FacePoint flat_point(const Frame &f, const Placed &at, uint64_t t, bool back) {
     dvec3 p1(p[3 * tri[1]], p[3 * tri[1] + 1], p[3 * tri[1] + 2]);
     dvec3 p2(p[3 * tri[2]], p[3 * tri[2] + 1], p[3 * tri[2] + 2]);
     dvec3 n = at.normal_to_world * glm::cross(p1 - p0, p2 - p0);
-    dvec3 centroid = (f.vertices[at.first_vertex + tri[0]].world + f.vertices[at.first_vertex + tri[1]].world +
-                      f.vertices[at.first_vertex + tri[2]].world) / 3.0;
+    dvec3 centroid = (f.rest[at.first_vertex + tri[0]].world + f.rest[at.first_vertex + tri[1]].world +
+                      f.rest[at.first_vertex + tri[2]].world) / 3.0;
     return {centroid, back ? -n : n};
 }
 
@@ -218,9 +220,9 @@ void light_vertices(Frame &f, const std::vector<uint8_t> &sides) {
         LightQueue lit(f, local, true);
         for (size_t i = begin; i < end; ++i) {
             const zr_material &m = f.scene.objects[objects(i).object].material;
-            const Vertex &v = f.vertices[i];
+            const VertexRest &r = f.rest[i];
             for (int s = 0; s < 2; ++s)
-                if (sides[i] & (1u << s)) lit.add(m, v.world, s ? -v.normal : v.normal, &f.vertex_color[i].side[s]);
+                if (sides[i] & (1u << s)) lit.add(m, r.world, s ? -r.normal : r.normal, &f.vertex_color[i].side[s]);
         }
         lit.flush();
         __atomic_fetch_add(&evaluations, local.evaluations, __ATOMIC_RELAXED);
@@ -232,12 +234,12 @@ void light_vertices(Frame &f, const std::vector<uint8_t> &sides) {
 
 }  // namespace
 
-bool project_vertex(const Frame &f, Vertex &v) {
-    v.inv_w = 1.0 / v.cw;
-    const double x = window_x(v.cx, v.inv_w, half_window(f.width)), y = window_y(v.cy, v.inv_w, half_window(f.height));
-    v.depth = f.camera.ortho ? ortho_depth(f, v.world.x, v.world.y, v.world.z)
-                             : perspective_depth(v.inv_w, 1.0 / f.camera.far_plane);
-    v.representable = representable_at(x, y, v.depth, v.inv_w);
+bool project_vertex(const Frame &f, Vertex &v, VertexRest &r) {
+    r.inv_w = 1.0 / v.cw;
+    const double x = window_x(v.cx, r.inv_w, half_window(f.width)), y = window_y(v.cy, r.inv_w, half_window(f.height));
+    v.depth = f.camera.ortho ? ortho_depth(f, r.world.x, r.world.y, r.world.z)
+                             : perspective_depth(r.inv_w, 1.0 / f.camera.far_plane);
+    v.representable = representable_at(x, y, v.depth, r.inv_w);
     v.X = v.representable ? int32_t(round_half_away(x)) : 0;
     v.Y = v.representable ? int32_t(round_half_away(y)) : 0;
     v.x = x / kSubpixel, v.y = y / kSubpixel;

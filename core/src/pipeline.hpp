@@ -109,25 +109,31 @@ struct PointLight {
 std::vector<PointLight> expand_lights(const zr_light *lights, uint64_t n);
 
 // ---- the per-call render state -------------------------------------------
-// A vertex as the clipper, the rasterizer and the shader see it; near/guard clipping
-// adds more. Every field is written when the vertex is made (BigVector does not zero).
-// Two cache lines: back-face detection, setup and coverage read only the first.
+// A vertex in two parts at the same index: what back-face detection, setup and coverage
+// read (Frame::vertices, one cache line), and the rest, which only clipping and shading
+// read (Frame::rest). Reading the first line of 128-byte records costs here what reading
+// all of them does (the line's neighbour comes along): split, the 1M-triangle frame's
+// raster is ~3% faster, its cold first render ~3%. Near/guard clipping adds vertices to
+// both. Every field is written when the vertex is made (BigVector does not zero).
 struct alignas(64) Vertex {
-    double cx, cy, cw;     // clip space x, y, w (z is below)
+    double cx, cy, cw;     // clip space x, y, w (z is in VertexRest)
     double x, y;           // window position in px, unsnapped: the depth plane
     double depth;          // screen-linear depth, 0 at the far plane, larger = nearer
     int32_t X, Y;          // window position in 1/kSubpixel px, snapped: coverage
-    uint8_t code;          // outcode of clip()
+    uint8_t code;          // outcode of its clip-space position
     bool representable;    // projected, finite and within the fixed-point range
+};
+static_assert(sizeof(Vertex) == 64, "one cache line");
+
+struct alignas(64) VertexRest {
     double cz;             // clip space z
     double inv_w;          // 1/w, perspective-correct weights
     dvec3 world;
     dvec3 normal;          // world space, unit or zero
-
-    dvec4 clip() const { return dvec4(cx, cy, cz, cw); }
-    void set_clip(const dvec4 &c) { cx = c.x, cy = c.y, cz = c.z, cw = c.w; }
 };
-static_assert(sizeof(Vertex) == 128, "two cache lines");
+static_assert(sizeof(VertexRest) == 64, "one cache line");
+
+inline dvec4 clip_position(const Vertex &v, const VertexRest &r) { return dvec4(v.cx, v.cy, r.cz, v.cw); }
 
 // Gouraud: the vertex lit with its normal [0] and with the flipped normal [1].
 struct VertexColor {
@@ -218,6 +224,7 @@ struct Band {
 // The big arrays of a render, lent by the zr_workspace when there is one.
 struct Arrays {
     BigVector<Vertex> vertices;
+    BigVector<VertexRest> rest;           // per vertex, as vertices
     BigVector<dvec3> derived_normal;      // per vertex of an object without normals: its faces' sum
     BigVector<VertexColor> vertex_color;  // gouraud only, per vertex
     BigVector<uint8_t> kind;              // per triangle of the placed objects: clip.cpp's decision
@@ -229,7 +236,7 @@ struct Arrays {
     // Every array, for what is done to all of them.
     template <class Self, class Visit>
     static void each(Self &a, Visit visit) {
-        visit(a.vertices), visit(a.derived_normal), visit(a.vertex_color), visit(a.kind);
+        visit(a.vertices), visit(a.rest), visit(a.derived_normal), visit(a.vertex_color), visit(a.kind);
         visit(a.triangles), visit(a.flat_color), visit(a.band_span), visit(a.bin);
     }
     void clear() { each(*this, [](auto &v) { v.clear(); }); }  // sizes to 0, memory kept
@@ -280,8 +287,8 @@ constexpr uint64_t kAhead = 16, kAheadCorners = 8;
 
 inline void prefetch_corners(const Frame &f, const uint32_t v[3], uint32_t base, bool shading) {
     for (int i = 0; i < 3; ++i) {
-        const Vertex &c = f.vertices[base + v[i]];
-        __builtin_prefetch(shading ? static_cast<const void *>(&c.cz) : &c);  // the line the stage reads
+        __builtin_prefetch(&f.vertices[base + v[i]]);
+        if (shading) __builtin_prefetch(&f.rest[base + v[i]]);
     }
 }
 
@@ -334,7 +341,7 @@ void check_scene(const zr_scene &s);               // render.cpp
 void transform_objects(Frame &f);                  // transform.cpp
 // Back faces and the view volume; near/guard clipping; setup of what is left.
 void cull_and_clip(Frame &f);                      // clip.cpp
-bool project_vertex(const Frame &f, Vertex &v);    // clip.cpp
+bool project_vertex(const Frame &f, Vertex &v, VertexRest &r);  // clip.cpp
 // Winds a triangle counter-clockwise, sets its bounds and counts it in the bands of its
 // share it covers: its band_span, kNoBands when it covers no sample.
 uint32_t setup_triangle(const Frame &f, Triangle &tri, Share &share);  // raster.cpp

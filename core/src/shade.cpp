@@ -86,14 +86,15 @@ namespace {
 
 // Perspective-correct weights of the owner triangle at sample (k, r). Inlined: called, its
 // weights went through memory, and a 400k frame took ~3% longer.
-ZR_INLINE void sample_weights(const Frame &f, const Vertex *v[3], int64_t k, int64_t r, double w[3]) {
+ZR_INLINE void sample_weights(const Frame &f, const Vertex *v[3], const VertexRest *rest[3], int64_t k, int64_t r,
+                              double w[3]) {
     const int64_t step = f.step, offset = step / 2;
     const int64_t px = k * step + offset, py = r * step + offset;
     const Vertex *a[3] = {v[1], v[2], v[0]}, *b[3] = {v[2], v[0], v[1]};
     double sum = 0;
     for (int i = 0; i < 3; ++i) {
         int64_t E = (b[i]->X - a[i]->X) * (py - a[i]->Y) - (b[i]->Y - a[i]->Y) * (px - a[i]->X);
-        w[i] = double(E) * v[i]->inv_w;
+        w[i] = double(E) * rest[i]->inv_w;
         sum += w[i];
     }
     for (int i = 0; i < 3; ++i) w[i] /= sum;
@@ -102,22 +103,23 @@ ZR_INLINE void sample_weights(const Frame &f, const Vertex *v[3], int64_t k, int
 dvec3 shade_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, LightingCount &count) {
     const Triangle &tri = f.triangles[t];
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
+    const VertexRest *rest[3] = {&f.rest[tri.v[0]], &f.rest[tri.v[1]], &f.rest[tri.v[2]]};
     if (f.scene.debug_faces) {
-        dvec3 n = safe_normalize(glm::cross(v[1]->world - v[0]->world, v[2]->world - v[0]->world));
-        dvec3 to_eye = f.camera.ortho ? f.camera.to_eye : safe_normalize(f.camera.eye - v[0]->world);
+        dvec3 n = safe_normalize(glm::cross(rest[1]->world - rest[0]->world, rest[2]->world - rest[0]->world));
+        dvec3 to_eye = f.camera.ortho ? f.camera.to_eye : safe_normalize(f.camera.eye - rest[0]->world);
         double shade = 0.35 + 0.65 * std::fabs(glm::dot(n, to_eye));
         return shade * (tri.culled ? dvec3(0.9, 0.15, 0.1) : dvec3(0.15, 0.8, 0.25));
     }
     if (f.scene.shading == ZR_SHADE_FLAT) return f.flat_color[t];
     double w[3];
-    sample_weights(f, v, k, r, w);
+    sample_weights(f, v, rest, k, r, w);
     if (f.scene.shading == ZR_SHADE_GOURAUD) {
         int side = tri.back ? 1 : 0;
         return w[0] * f.vertex_color[tri.v[0]].side[side] + w[1] * f.vertex_color[tri.v[1]].side[side] +
                w[2] * f.vertex_color[tri.v[2]].side[side];
     }
-    dvec3 P = w[0] * v[0]->world + w[1] * v[1]->world + w[2] * v[2]->world;
-    dvec3 N = safe_normalize(w[0] * v[0]->normal + w[1] * v[1]->normal + w[2] * v[2]->normal);
+    dvec3 P = w[0] * rest[0]->world + w[1] * rest[1]->world + w[2] * rest[2]->world;
+    dvec3 N = safe_normalize(w[0] * rest[0]->normal + w[1] * rest[1]->normal + w[2] * rest[2]->normal);
     return illuminate(f, f.scene.objects[tri.object].material, P, tri.back ? -N : N, count);
 }
 
@@ -329,10 +331,11 @@ namespace {
 void gather_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, Lanes &s) {
     const Triangle &tri = f.triangles[t];
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
+    const VertexRest *rest[3] = {&f.rest[tri.v[0]], &f.rest[tri.v[1]], &f.rest[tri.v[2]]};
     double w[3];
-    sample_weights(f, v, k, r, w);
-    dvec3 P = w[0] * v[0]->world + w[1] * v[1]->world + w[2] * v[2]->world;
-    dvec3 N = w[0] * v[0]->normal + w[1] * v[1]->normal + w[2] * v[2]->normal;
+    sample_weights(f, v, rest, k, r, w);
+    dvec3 P = w[0] * rest[0]->world + w[1] * rest[1]->world + w[2] * rest[2]->world;
+    dvec3 N = w[0] * rest[0]->normal + w[1] * rest[1]->normal + w[2] * rest[2]->normal;
     if (tri.back) N = -N;  // exact: normalizing commutes with the sign
     const int i = s.n++;
     s.k[i] = int32_t(k);

@@ -162,36 +162,39 @@ ZR_INLINE void store_piece(void *to, double lo, double hi, bool stream) {
 // The vertex written in its eight 16-byte pieces straight from the values: a Vertex built
 // on the stack and copied out made each piece's load wait for the smaller stores that
 // wrote it.
-ZR_INLINE void store_vertex(Vertex &dst, const Vertex &v, bool stream) {
+ZR_INLINE void store_vertex(Vertex &dst, VertexRest &rest, const Vertex &v, const VertexRest &r, bool stream) {
 #if defined(__SSE2__)
     char *to = reinterpret_cast<char *>(&dst);
     store_piece(to, v.cx, v.cy, stream);
     store_piece(to + 16, v.cw, v.x, stream);
     store_piece(to + 32, v.y, v.depth, stream);
     store_piece(to + 48, _mm_set_epi32(0, int32_t(v.code) | int32_t(v.representable) << 8, v.Y, v.X), stream);
-    store_piece(to + 64, v.cz, v.inv_w, stream);
-    store_piece(to + 80, v.world.x, v.world.y, stream);
-    store_piece(to + 96, v.world.z, v.normal.x, stream);
-    store_piece(to + 112, v.normal.y, v.normal.z, stream);
+    char *more = reinterpret_cast<char *>(&rest);
+    store_piece(more, r.cz, r.inv_w, stream);
+    store_piece(more + 16, r.world.x, r.world.y, stream);
+    store_piece(more + 32, r.world.z, r.normal.x, stream);
+    store_piece(more + 48, r.normal.y, r.normal.z, stream);
 #else
     (void)stream;
-    dst = v;
+    dst = v, rest = r;
 #endif
 }
 #if defined(__SSE2__)
 static_assert(offsetof(Vertex, X) == 48 && offsetof(Vertex, Y) == 52 && offsetof(Vertex, code) == 56 &&
-                  offsetof(Vertex, representable) == 57 && offsetof(Vertex, cz) == 64 && offsetof(Vertex, world) == 80,
+                  offsetof(Vertex, representable) == 57 && offsetof(VertexRest, inv_w) == 8 &&
+                  offsetof(VertexRest, world) == 16,
               "store_vertex writes this layout");
 #endif
 
 constexpr int kVertexLanes = 16;  // vertices transformed together: the loops run across them
 
 // n <= kVertexLanes vertices of one object, object-space positions p and normals nrm (three
-// doubles each), to world and clip space, outcoded and projected into out[0 .. n). Each lane
+// doubles each), to world and clip space, outcoded and projected into out[0 .. n) and
+// rest[0 .. n). Each lane
 // does the scalar operations of glm's matrix products and of project_vertex in their order,
 // so that every copy gives the same bits; projected only where clip() will not cut them.
 ZR_INLINE void transform_lanes_body(const Frame &f, const Placed &at, const double *p, const double *nrm, int n,
-                                    Vertex *out, bool stream) {
+                                    Vertex *out, VertexRest *rest, bool stream) {
     const dmat4 &M = at.model, &VP = f.camera.view_proj;
     const dmat3 &N = at.normal_to_world;
     double px[kVertexLanes], py[kVertexLanes], pz[kVertexLanes], nx[kVertexLanes], ny[kVertexLanes], nz[kVertexLanes];
@@ -240,38 +243,41 @@ ZR_INLINE void transform_lanes_body(const Frame &f, const Placed &at, const doub
     }
     for (int i = 0; i < n; ++i) {
         Vertex v;
-        v.cx = cx[i], v.cy = cy[i], v.cw = cw[i], v.cz = cz[i];
-        v.x = x[i], v.y = y[i], v.depth = depth[i], v.inv_w = inv_w[i];
+        VertexRest r;
+        v.cx = cx[i], v.cy = cy[i], v.cw = cw[i], r.cz = cz[i];
+        v.x = x[i], v.y = y[i], v.depth = depth[i], r.inv_w = inv_w[i];
         v.X = int32_t(X[i]), v.Y = int32_t(Y[i]);
         v.code = uint8_t(code[i]), v.representable = representable[i] != 0;
-        v.world = dvec3(wx[i], wy[i], wz[i]);
-        v.normal = dvec3(tx[i], ty[i], tz[i]);
-        store_vertex(out[i], v, stream);
+        r.world = dvec3(wx[i], wy[i], wz[i]);
+        r.normal = dvec3(tx[i], ty[i], tz[i]);
+        store_vertex(out[i], rest[i], v, r, stream);
     }
 }
 
 void transform_lanes_baseline(const Frame &f, const Placed &at, const double *p, const double *nrm, int n, Vertex *out,
-                              bool stream) {
-    transform_lanes_body(f, at, p, nrm, n, out, stream);
+                              VertexRest *rest, bool stream) {
+    transform_lanes_body(f, at, p, nrm, n, out, rest, stream);
 }
 #if defined(__x86_64__)
 __attribute__((target("avx2"))) void transform_lanes_avx2(const Frame &f, const Placed &at, const double *p,
-                                                           const double *nrm, int n, Vertex *out, bool stream) {
-    transform_lanes_body(f, at, p, nrm, n, out, stream);
+                                                           const double *nrm, int n, Vertex *out, VertexRest *rest,
+                                                           bool stream) {
+    transform_lanes_body(f, at, p, nrm, n, out, rest, stream);
 }
 __attribute__((target("avx512f"))) void transform_lanes_avx512(const Frame &f, const Placed &at, const double *p,
-                                                               const double *nrm, int n, Vertex *out, bool stream) {
-    transform_lanes_body(f, at, p, nrm, n, out, stream);
+                                                               const double *nrm, int n, Vertex *out, VertexRest *rest,
+                                                               bool stream) {
+    transform_lanes_body(f, at, p, nrm, n, out, rest, stream);
 }
 #endif
 
 void transform_lanes(const Frame &f, const Placed &at, const double *p, const double *nrm, int n, Vertex *out,
-                     bool stream) {
+                     VertexRest *rest, bool stream) {
 #if defined(__x86_64__)
-    if (f.simd == ZR_SIMD_AVX512) return transform_lanes_avx512(f, at, p, nrm, n, out, stream);
-    if (f.simd == ZR_SIMD_AVX2) return transform_lanes_avx2(f, at, p, nrm, n, out, stream);
+    if (f.simd == ZR_SIMD_AVX512) return transform_lanes_avx512(f, at, p, nrm, n, out, rest, stream);
+    if (f.simd == ZR_SIMD_AVX2) return transform_lanes_avx2(f, at, p, nrm, n, out, rest, stream);
 #endif
-    transform_lanes_baseline(f, at, p, nrm, n, out, stream);
+    transform_lanes_baseline(f, at, p, nrm, n, out, rest, stream);
 }
 
 }  // namespace
@@ -310,8 +316,9 @@ void transform_objects(Frame &f) {
         vertices += o.n_positions;
         triangles += o.n_triangles;
     }
-    const bool fresh = f.vertices.capacity() < vertices;  // not lent by a workspace that had room
+    const bool fresh = f.vertices.capacity() < vertices || f.rest.capacity() < vertices;  // not lent by a workspace that had room
     f.vertices.resize(vertices);
+    f.rest.resize(vertices);
     f.derived_normal.clear();
     for (const Placed &at : f.placed) {
         const zr_object &o = f.scene.objects[at.object];
@@ -320,11 +327,14 @@ void transform_objects(Frame &f) {
         face_weighted_normals(f, o, f.derived_normal.data() + at.first_vertex);
     }
     // Vertices are independent: the workers share them out across objects.
-    const bool stream = !fresh && f.vertices.size() * sizeof(Vertex) > (size_t(16) << 20);
+    const bool stream = !fresh && f.vertices.size() * (sizeof(Vertex) + sizeof(VertexRest)) > (size_t(16) << 20);
     parallel_for(f.threads, f.vertices.size(), 16384, [&](size_t begin, size_t end) {
         check_cancel(f.scene);
         if (begin == end) return;  // no objects placed: nothing to look up
-        if (fresh) populate(&f.vertices[begin], (end - begin) * sizeof(Vertex));  // each worker its own piece
+        if (fresh) {  // each worker its own piece
+            populate(&f.vertices[begin], (end - begin) * sizeof(Vertex));
+            populate(&f.rest[begin], (end - begin) * sizeof(VertexRest));
+        }
         PlacedCursor<uint32_t> objects(f.placed, &Placed::first_vertex, begin);
         for (size_t i = begin; i < end;) {
             const Placed &at = objects(i);
@@ -333,7 +343,8 @@ void transform_objects(Frame &f) {
             const double *nrm = o.normals ? o.normals : &f.derived_normal[at.first_vertex].x;
             for (size_t k = 0; k < run; k += kVertexLanes) {
                 const int n = int(std::min<size_t>(kVertexLanes, run - k));
-                transform_lanes(f, at, o.positions + 3 * (first + k), nrm + 3 * (first + k), n, &f.vertices[i + k], stream);
+                transform_lanes(f, at, o.positions + 3 * (first + k), nrm + 3 * (first + k), n, &f.vertices[i + k],
+                                &f.rest[i + k], stream);
             }
             i += run;
         }

@@ -155,7 +155,8 @@ int clip_triangle(Frame &f, const Placed &at, uint64_t t, uint8_t kind) {
     for (int k = 0; k < 3; ++k) {
         uint32_t i = at.first_vertex + tri[k];
         const VertexRest &r = f.rest[i];
-        poly.c[k] = {clip_position(f.vertices[i], r), r.world, r.normal, gouraud ? f.vertex_color[i].side[side] : dvec3(0), i};
+        const dvec3 color = gouraud ? f.vertex_color[i].side[side] : dvec3(0);
+        poly.c[k] = {clip_position(f.vertices[i], r), r.world, r.normal, color, i};
         any |= f.vertices[i].code;
     }
     poly.n = 3;

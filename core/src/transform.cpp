@@ -190,9 +190,9 @@ constexpr int kVertexLanes = 16;  // vertices transformed together: the loops ru
 
 // n <= kVertexLanes vertices of one object, object-space positions p and normals nrm (three
 // doubles each), to world and clip space, outcoded and projected into out[0 .. n) and
-// rest[0 .. n). Each lane
-// does the scalar operations of glm's matrix products and of project_vertex in their order,
-// so that every copy gives the same bits; projected only where clip() will not cut them.
+// rest[0 .. n). Each lane does the scalar operations of glm's matrix products and of
+// project_vertex in their order, so that every copy gives the same bits; projected only
+// where clipping will not cut them.
 ZR_INLINE void transform_lanes_body(const Frame &f, const Placed &at, const double *p, const double *nrm, int n,
                                     Vertex *out, VertexRest *rest, bool stream) {
     const dmat4 &M = at.model, &VP = f.camera.view_proj;
@@ -316,7 +316,8 @@ void transform_objects(Frame &f) {
         vertices += o.n_positions;
         triangles += o.n_triangles;
     }
-    const bool fresh = f.vertices.capacity() < vertices || f.rest.capacity() < vertices;  // not lent by a workspace that had room
+    // Not lent by a workspace that had room.
+    const bool fresh = f.vertices.capacity() < vertices || f.rest.capacity() < vertices;
     f.vertices.resize(vertices);
     f.rest.resize(vertices);
     f.derived_normal.clear();

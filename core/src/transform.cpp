@@ -129,10 +129,16 @@ void face_weighted_normals(Frame &f, const zr_object &o, dvec3 *n) {
     // of them when the indices are scattered.
     const size_t per_worker = (o.n_positions + size_t(f.threads) - 1) / size_t(f.threads);
     parallel_for(f.threads, o.n_positions, std::max<size_t>(65536, per_worker), [&](size_t begin, size_t end) {
-        std::fill(n + begin, n + end, dvec3(0));
         auto mine = [&](uint32_t v) { return v >= begin && v < end; };
+        // Sums are zeroed up to a block's highest index just before its faces add to them,
+        // so a mesh whose indices run in order adds into lines still in cache, where zeroing
+        // the whole range first left them in memory. Every vertex is zeroed before the
+        // first face that names it, since any block naming it has zeroed up to it.
+        size_t zeroed = begin;
         for (uint64_t b = 0; b < blocks; ++b) {
             if (range[b].second < begin || range[b].first >= end) continue;
+            const size_t upto = std::min<size_t>(end, size_t(range[b].second) + 1);
+            if (upto > zeroed) std::fill(n + zeroed, n + upto, dvec3(0)), zeroed = upto;
             for (uint64_t t = b * kBlock; t < std::min(o.n_triangles, (b + 1) * kBlock); ++t) {
                 const uint32_t *tri = o.triangles + 3 * t;
                 if (!mine(tri[0]) && !mine(tri[1]) && !mine(tri[2])) continue;
@@ -141,6 +147,7 @@ void face_weighted_normals(Frame &f, const zr_object &o, dvec3 *n) {
                     if (mine(tri[k])) n[tri[k]] += face;
             }
         }
+        std::fill(n + zeroed, n + end, dvec3(0));  // the vertices no face names
     });
 }
 

@@ -20,11 +20,16 @@ from bench.server import start_server  # noqa: E402
 
 
 @pytest.fixture(scope="session")
-def server():
-    # One core worker per render, so that two requests at once can only use both cores
-    # if the GIL is released around the core.
+def server_process():
+    """(process, url) of the session's server. One core worker per render, so that two
+    requests at once can only use both cores if the GIL is released around the core."""
     with tempfile.TemporaryFile() as log:  # a file, not a pipe: a full pipe would stall the server
         proc, url = start_server("--render-threads", "1", "--max-side", "2048", "--max-triangles", "200000", log=log)
-        yield url
+        yield proc, url
         proc.terminate()
         proc.wait(timeout=10)
+
+
+@pytest.fixture(scope="session")
+def server(server_process):
+    return server_process[1]

@@ -224,26 +224,38 @@ def test_live_server_error_classes(server):
     assert r.json() == {"values": [[0.0, 0.0, 0.0, 1.0]]}
 
 
-def test_two_concurrent_renders_use_both_cores(server):
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a Linux process so far."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()  # after the command name, which may hold spaces
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or (os.cpu_count() or 1) < 2,
+                    reason="reads /proc; needs two cores")
+def test_two_concurrent_renders_use_both_cores(server_process):
+    # The server's CPU time over the wall time of two clients rendering at once: ~2 when
+    # both renders run together, at most ~1 when anything serializes them. Measured over
+    # the same interval, the ratio does not swing with the host's speed as two timings
+    # taken one after the other do.
+    proc, server = server_process
     doc = json.loads((EXAMPLES / "spheres_colored_lights.json").read_text())
     doc["width"], doc["height"] = 1280, 800
     body = json.dumps(doc)
 
-    def once():
-        start = time.perf_counter()
-        r = httpx.post(server + "/render", content=body, headers={"content-type": "application/json"}, timeout=60)
-        assert r.status_code == 200
-        return time.perf_counter() - start
+    def renders(n: int) -> None:
+        with httpx.Client(timeout=60) as client:
+            for _ in range(n):
+                r = client.post(server + "/render", content=body, headers={"content-type": "application/json"})
+                assert r.status_code == 200
 
-    once()  # warm up
-    single = min(once() for _ in range(2))
-    start = time.perf_counter()
+    renders(1)  # warm up
+    cpu, start = _cpu_seconds(proc.pid), time.perf_counter()
     with ThreadPoolExecutor(2) as pool:
-        list(pool.map(lambda _: once(), range(2)))
-    pair = time.perf_counter() - start
-    print(f"\none render {single:.3f} s, two at once {pair:.3f} s: {pair / single:.2f}x (2.0 would be serial)")
-    if (os.cpu_count() or 1) >= 2:
-        assert pair < 1.8 * single
+        list(pool.map(renders, (3, 3)))
+    wall, cpu = time.perf_counter() - start, _cpu_seconds(proc.pid) - cpu
+    print(f"\ntwo clients: the server used {cpu:.2f} s of CPU in {wall:.2f} s: {cpu / wall:.2f} cores")
+    assert cpu / wall > 1.3
 
 
 def test_sigterm_lets_the_request_in_flight_finish_then_exits(tmp_path):

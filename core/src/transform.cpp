@@ -151,8 +151,8 @@ void face_weighted_normals(Frame &f, const zr_object &o, dvec3 *n) {
     });
 }
 
-// A vertex array bigger than the caches is written once and read again only by the cull
-// pass: streaming stores skip reading each line in before overwriting it (half the traffic).
+// Vertex arrays bigger than the caches are written whole before any later pass reads them:
+// streaming stores skip reading each line in before overwriting it (half the traffic).
 // Not into memory just allocated: the kernel zeroes each new page through the cache as it
 // faults it in, so plain stores hit, where streaming ones would write the page out twice
 // (a cold 400k-triangle render: transform ~10.4 ms streaming, ~8.8 ms not).

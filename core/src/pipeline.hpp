@@ -267,6 +267,7 @@ struct Frame : Arrays {
     bool depth_test;  // false: a lone convex object, whose visible faces never overlap
     int simd;         // zr_simd path of the lighting, never ZR_SIMD_AUTO
 
+    std::vector<uint32_t> alike;  // per object, the first with the same arrays (check_scene)
     std::vector<Placed> placed;
     // Per band, its triangles in scene order: bin[bin_start[b] .. bin_start[b + 1]).
     std::vector<uint64_t> bin_start;
@@ -335,7 +336,8 @@ ZR_INLINE int64_t round_half_away(double x) {
 }
 
 // ---- stages, in pipeline order -------------------------------------------
-void check_scene(const zr_scene &s);               // render.cpp
+// Checks the scene; returns, per object, the first object with the same arrays, or itself.
+std::vector<uint32_t> check_scene(const zr_scene &s);  // render.cpp
 // Every object's vertices to world and clip space; objects whose bounds miss the
 // view volume are counted and left out of f.placed.
 void transform_objects(Frame &f);                  // transform.cpp

@@ -126,12 +126,8 @@ bool every_chunk(int workers, size_t n, Check check) {
     return ok;
 }
 
-// workers: for the arrays of a lone big object (a scene of many is checked object by object).
-void check_object(const zr_object &o, uint64_t i, int workers) {
-    std::string at = "objects[" + std::to_string(i) + "]";
-    require(o.n_positions == 0 || o.positions, at + ".positions: NULL");
-    require(o.n_triangles == 0 || o.triangles, at + ".triangles: NULL");
-    require(o.n_positions < (uint64_t(1) << 31), at + ".positions: too many");
+// The finite values and the indices in range of an object's arrays.
+void check_arrays(const zr_object &o, const std::string &at, int workers) {
     auto finite_values = [&](const double *v) {
         return every_chunk(workers, 3 * o.n_positions, [&](size_t b, size_t e) { return finite(v + b, e - b); });
     };
@@ -144,6 +140,53 @@ void check_object(const zr_object &o, uint64_t i, int workers) {
                 throw Invalid(at + ".triangles[" + std::to_string(t / 3) + "]: index " +
                               std::to_string(o.triangles[t]) + " out of range (" +
                               std::to_string(o.n_positions) + " positions)");
+}
+
+// The arrays an object points into. Objects that share them, as a scene's spheres share
+// one mesh, have them read once: the same arrays get the same verdict.
+struct ObjectArrays {
+    const double *positions, *normals;
+    const uint32_t *triangles;
+    uint64_t n_positions, n_triangles;
+
+    bool operator==(const ObjectArrays &b) const {
+        return positions == b.positions && normals == b.normals && triangles == b.triangles &&
+               n_positions == b.n_positions && n_triangles == b.n_triangles;
+    }
+};
+
+// Per object, the first object found with the same arrays, or itself. Earlier ones are
+// looked up in a small table by address: a scene of a million distinct objects costs one
+// short pass, and one that alternates a few shared meshes finds each again.
+std::vector<uint32_t> first_alike(const zr_scene &s) {
+    constexpr size_t kSlots = 64;
+    struct Seen {
+        bool used = false;
+        ObjectArrays arrays;
+        uint32_t object;
+    } seen[kSlots];
+    std::vector<uint32_t> first(s.n_objects);
+    for (uint64_t i = 0; i < s.n_objects; ++i) {
+        const zr_object &o = s.objects[i];
+        const ObjectArrays a{o.positions, o.normals, o.triangles, o.n_positions, o.n_triangles};
+        Seen &slot = seen[(uintptr_t(o.positions) >> 4) % kSlots];
+        if (slot.used && slot.arrays == a) {
+            first[i] = slot.object;
+            continue;
+        }
+        first[i] = uint32_t(i), slot = {true, a, uint32_t(i)};
+    }
+    return first;
+}
+
+// workers: for the arrays of a lone big object (a scene of many is checked object by object);
+// arrays: whether to read its arrays, false where an earlier object had the same ones read.
+void check_object(const zr_object &o, uint64_t i, int workers, bool arrays) {
+    std::string at = "objects[" + std::to_string(i) + "]";
+    require(o.n_positions == 0 || o.positions, at + ".positions: NULL");
+    require(o.n_triangles == 0 || o.triangles, at + ".triangles: NULL");
+    require(o.n_positions < (uint64_t(1) << 31), at + ".positions: too many");
+    if (arrays) check_arrays(o, at, workers);
     require(finite(o.matrix, 16), at + ".matrix: values must be finite");
     require(o.matrix[12] == 0 && o.matrix[13] == 0 && o.matrix[14] == 0 && o.matrix[15] == 1,
             at + ".matrix: last row must be [0, 0, 0, 1] (affine)");
@@ -280,7 +323,7 @@ int simd_path(int32_t wanted) {
 
 }  // namespace
 
-void check_scene(const zr_scene &s) {
+std::vector<uint32_t> check_scene(const zr_scene &s) {
     require(s.width >= 1 && s.width <= ZR_MAX_IMAGE_SIDE && s.height >= 1 &&
                 s.height <= ZR_MAX_IMAGE_SIDE,
             "width, height: must be 1 .. " + std::to_string(ZR_MAX_IMAGE_SIDE));
@@ -308,11 +351,14 @@ void check_scene(const zr_scene &s) {
     // A big scene's objects on every worker: their arrays are a pass over all of it. The
     // first bad object is the one reported (parallel_for rethrows the first failing piece's).
     const int workers = worth_threads(s.threads, positions + triangles);
+    std::vector<uint32_t> alike = first_alike(s);
     parallel_for(workers, s.n_objects, 1, [&](size_t begin, size_t end) {
-        for (size_t i = begin; i < end; ++i) check_object(s.objects[i], i, s.n_objects == 1 ? workers : 1);
+        for (size_t i = begin; i < end; ++i)
+            check_object(s.objects[i], i, s.n_objects == 1 ? workers : 1, alike[i] == i);
     });
     require(positions < (uint64_t(1) << 31), "objects: more than 2^31 positions in all");
     require(triangles < (uint64_t(1) << 31), "objects: more than 2^31 triangles in all");
+    return alike;
 }
 
 }  // namespace zr
@@ -322,9 +368,10 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
     return zr::guarded(err, [&] {
         if (!scene) throw zr::Invalid("scene: NULL");
         if (!target || !target->rgb8) throw zr::Invalid("target.rgb8: NULL");
-        zr::check_scene(*scene);
+        std::vector<uint32_t> alike = zr::check_scene(*scene);
         zr::Clock::time_point clock = zr::Clock::now();
         zr::Frame f(*scene);
+        f.alike = std::move(alike);
         zr::Lease lease(scene->workspace, f);
         f.width = scene->width;
         f.height = scene->height;

@@ -164,6 +164,32 @@ static void test_a_big_scene_reports_its_first_fault(void) {
     free(many), free(nan_at_120), free(positions), free(triangles);
 }
 
+/* Objects with the same arrays have them read once, and only those: the same pointers
+   with other counts, or other arrays, are read again; every object's own fields are. */
+static void test_shared_arrays_are_read_once_and_only_those(void) {
+    zr_object objects[3];
+    zr_scene s = quad_scene(&objects[0], 8, 8);
+    uint8_t rgb[8 * 8 * 3];
+    zr_target target = {rgb, NULL, NULL};
+    zr_error err;
+    double positions[3 * 5];
+    memcpy(positions, quad_positions, sizeof quad_positions);
+    positions[12] = NAN; /* a fifth position, past the first four */
+    for (int i = 0; i < 3; ++i) quad_scene(&objects[i], 8, 8), objects[i].positions = positions;
+    s.objects = objects, s.n_objects = 3;
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_OK);
+    objects[2].n_positions = 5; /* the same pointer, one more position: read again */
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID &&
+          strcmp(err.message, "objects[2].positions: values must be finite") == 0);
+    objects[2].n_positions = 4, objects[1].n_positions = 3; /* quad_triangles names position 3 */
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID &&
+          strcmp(err.message, "objects[1].triangles[1]: index 3 out of range (3 positions)") == 0);
+    objects[1].n_positions = 4, objects[1].positions = quad_positions; /* 0 and 2 share, 1 between */
+    objects[2].matrix[0] = 0;
+    CHECK(zr_render(&s, &target, NULL, &err) == ZR_INVALID &&
+          strstr(err.message, "objects[2].matrix: not invertible") != NULL);
+}
+
 /* A workspace lends the same arrays to render after render: a big scene, then a small
  * one, then the big one again give exactly the images they give without it. */
 static void test_workspace_reuse_changes_nothing(void) {
@@ -418,6 +444,7 @@ int main(void) {
     test_quad_covers_every_pixel_once();
     test_bad_input_is_reported_not_fatal();
     test_a_big_scene_reports_its_first_fault();
+    test_shared_arrays_are_read_once_and_only_those();
     test_workspace_reuse_changes_nothing();
     test_simd_paths_agree();
     test_rows_are_given_in_order();

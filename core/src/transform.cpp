@@ -296,20 +296,25 @@ void transform_objects(Frame &f) {
     uint64_t positions = 0;
     for (uint64_t i = 0; i < f.scene.n_objects; ++i) positions += f.scene.objects[i].n_positions;
     std::vector<uint8_t> outside(f.scene.n_objects);
-    std::vector<Box> box(f.scene.n_objects);  // of each object with arrays of its own
+    // Objects sharing an earlier object's arrays take its box: kept per object only when
+    // some do, so that a scene of distinct objects allocates nothing more.
+    bool shared = false;
+    for (uint64_t i = 0; i < f.scene.n_objects; ++i) shared |= f.alike[i] != i;
+    std::vector<Box> box(shared ? f.scene.n_objects : 0);
     auto test = [&](size_t i, const Box &b) {
         outside[i] = box_outside(f.camera.view_proj * model_matrix(f.scene.objects[i].matrix), b);
+        if (shared) box[i] = b;
     };
     parallel_for(worth_threads(f.threads, positions), f.scene.n_objects, 1, [&](size_t begin, size_t end) {
         for (size_t i = begin; i < end; ++i) {
             const zr_object &o = f.scene.objects[i];
             if (o.n_positions == 0) outside[i] = 1;
-            else if (!big(o) && f.alike[i] == i) test(i, box[i] = box_of(o.positions, 0, o.n_positions));
+            else if (!big(o) && f.alike[i] == i) test(i, box_of(o.positions, 0, o.n_positions));
         }
     });
     for (uint64_t i = 0; i < f.scene.n_objects; ++i) {
         const zr_object &o = f.scene.objects[i];
-        if (big(o) && f.alike[i] == i) test(i, box[i] = shared_box_of(f.threads, o));
+        if (big(o) && f.alike[i] == i) test(i, shared_box_of(f.threads, o));
         else if (o.n_positions > 0 && f.alike[i] != i) test(i, box[f.alike[i]]);  // the same positions' box
     }
     uint64_t vertices = 0, triangles = 0;

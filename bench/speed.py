@@ -278,26 +278,38 @@ def _jsonable(doc: dict, binary: bool = False) -> dict:
     return conv(doc)
 
 
-def as_meshes(doc: dict) -> dict:
-    """The scene with every primitive written out as a mesh, as a client without them sends it."""
+def as_meshes(doc: dict, world: bool = False) -> dict:
+    """The scene with every primitive written out as a mesh, as a client without them sends
+    it: each object the same mesh (the primitive's) placed by its matrix, or (world) each
+    its own mesh, its positions and normals already in the world."""
     scene = zraster.load(doc)
     objects = []
     for source, o in zip(doc["objects"], scene.objects):
-        mesh = {"positions": o.positions, "triangles": o.triangles}
-        if o.normals is not None:
-            mesh["normals"] = o.normals
-        objects.append({"mesh": mesh, "transform": o.matrix.tolist(), "material": source.get("material", {})})
+        positions, normals, matrix = o.positions, o.normals, o.matrix
+        if world:
+            linear = matrix[:3, :3]
+            positions = positions @ linear.T + matrix[:3, 3]
+            normals = None if normals is None else normals @ np.linalg.inv(linear)  # by the inverse transpose
+            matrix = np.eye(4)
+        mesh = {"positions": positions, "triangles": o.triangles}
+        if normals is not None:
+            mesh["normals"] = normals
+        objects.append({"mesh": mesh, "transform": matrix.tolist(), "material": source.get("material", {})})
     return dict(doc, objects=objects)
 
 
 def bodies(original: dict) -> dict:
-    """The request bodies a client may send for the scene."""
+    """The request bodies a client may send for the scene. Written out as meshes, a scene
+    of primitives repeats each one's mesh, which the service then reads once; so it is
+    also sent with each mesh its own ("no mesh repeated"), which it must read whole."""
     out = {}
+    forms = {"": original}
     if any("primitive" in o for o in original["objects"]):
         out["primitives"] = json.dumps(_jsonable(original)).encode()
-        original = as_meshes(original)
-    out["JSON lists"] = json.dumps(_jsonable(original)).encode()
-    out["base64 arrays"] = json.dumps(_jsonable(original, binary=True)).encode()
+        forms = {"": as_meshes(original), ", no mesh repeated": as_meshes(original, world=True)}
+    for suffix, doc in forms.items():
+        out["JSON lists" + suffix] = json.dumps(_jsonable(doc)).encode()
+        out["base64 arrays" + suffix] = json.dumps(_jsonable(doc, binary=True)).encode()
     return out
 
 
@@ -444,7 +456,7 @@ def measure(quick: bool, reps: int) -> dict:
                                                   "bytes": len(body), "core": z,
                                                   "post_render": statistics.median(times[post]),
                                                   "post_render_httpx": statistics.median(times[post_httpx])})
-                if scene.triangle_count >= 100_000:
+                if scene.triangle_count >= 100_000 and "repeated" not in form:
                     results["stages"].append({"scene": name, "body": form, "stages": stages(body)})
     finally:
         client.close()

@@ -399,6 +399,55 @@ def _binary(a: np.ndarray) -> dict:
     return {"dtype": a.dtype.name, "shape": list(a.shape), "base64": base64.b64encode(a.tobytes()).decode()}
 
 
+def _instances(form: str, fewer: bool = False) -> tuple[bytes, np.ndarray]:
+    """A big text of one mesh written out for each of three instances, in lists or base64,
+    and a fourth object with the same triangles but other positions: the first's in reverse
+    order, or (fewer) only the first 400 of them."""
+    rng = np.random.default_rng(21)
+    positions = rng.normal(size=(500, 3))
+    positions /= np.linalg.norm(positions, axis=1)[:, None]
+    triangles = rng.integers(0, 500, (700, 3)).astype(np.uint32)
+    write = _binary if form == "base64" else (lambda a: a.tolist())
+    mesh = {"positions": write(positions), "normals": write(positions), "triangles": write(triangles)}
+    objects = [{"mesh": mesh, "transform": {"translate": [x, 0.2 * x, -x]}} for x in (-1.5, 0.0, 1.5)]
+    other = positions[:400] if fewer else positions[::-1]
+    objects.append({"mesh": dict(mesh, positions=write(other), normals=write(other)),
+                    "transform": {"translate": [0, 1.5, 0]}})
+    text = json.dumps({"width": 48, "height": 32, "lights": [{"type": "point", "position": [2, 3, 4], "intensity": 1}],
+                       "objects": objects}).encode()
+    assert len(text) > (1 << 16)  # the fast path runs
+    return text, triangles
+
+
+@pytest.mark.parametrize("form", ["lists", "base64"])
+def test_a_mesh_repeated_in_the_text_is_read_once_and_renders_as_copies_do(form):
+    text, triangles = _instances(form)
+    fast, slow = zraster.load(text), zraster.load(json.loads(text))  # json.loads: each object its own arrays
+    first = fast.objects[0]
+    for o in fast.objects[1:3]:  # one array each for all three instances, read-only as a primitive's mesh
+        assert o.positions is first.positions and o.normals is first.positions and o.triangles is first.triangles
+    assert not (first.positions.flags.writeable or first.triangles.flags.writeable)
+    assert fast.objects[3].positions is not first.positions and fast.objects[3].triangles is first.triangles
+    assert all(a.positions is not b.positions for a, b in zip(slow.objects, slow.objects[1:]))
+    np.testing.assert_array_equal(first.triangles, triangles)
+    fast_result, slow_result = zraster.render_result(fast), zraster.render_result(slow)
+    counts = [{k: getattr(r.stats, k) for k in r.stats.__slots__ if not k.startswith("seconds_")}
+              for r in (fast_result, slow_result)]
+    assert counts[0] == counts[1] and counts[0]["triangles_rasterized"] > 100
+    np.testing.assert_array_equal(fast_result.image, slow_result.image)
+
+
+@pytest.mark.parametrize("form", ["lists", "base64"])
+def test_triangles_repeated_for_fewer_positions_are_checked_again(form):
+    text, triangles = _instances(form, fewer=True)
+    bad = int(np.argmax((triangles >= 400).any(axis=1)))
+    message = (f"objects[3].mesh.triangles[{bad}]: index {int(triangles[bad].max())} out of range (400 positions)")
+    for doc in (text, json.loads(text)):
+        with pytest.raises(zraster.SceneError) as e:
+            zraster.load(doc)
+        assert str(e.value) == message
+
+
 @pytest.mark.parametrize("spoil", ["nan", "infinity", "huge but finite", "float32 infinity", "shape", "dtype",
                                    "index", "extra key"])
 def test_binary_arrays_of_a_big_text_are_checked_as_the_slow_path_does(spoil):

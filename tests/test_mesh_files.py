@@ -53,6 +53,21 @@ def test_multipart_render_with_mesh_parts(kind):
         np.testing.assert_array_equal(zraster.decode(r.content), zraster.render(INLINE))
 
 
+def test_a_file_named_by_several_objects_is_read_once_for_all(tmp_path, monkeypatch):
+    (tmp_path / "ball.obj").write_bytes(export("obj"))
+    scene = scene_with({"file": "ball.obj"})
+    scene["objects"] += [dict(scene["objects"][0], transform={"translate": [x, 0, -1]}) for x in (-1.5, 1.5)]
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene))
+    reads = []
+    real_load = trimesh.load
+    monkeypatch.setattr(trimesh, "load", lambda *a, **k: reads.append(a) or real_load(*a, **k))
+    objects = zraster.load(path).objects
+    assert len(reads) == 1
+    assert all(o.positions is objects[0].positions and o.triangles is objects[0].triangles for o in objects)
+    np.testing.assert_array_equal(objects[2].triangles, MESH.faces)
+
+
 def test_the_service_never_reads_a_server_side_path(tmp_path):
     (tmp_path / "secret.obj").write_bytes(export("obj"))
     with TestClient(create_app()) as client:

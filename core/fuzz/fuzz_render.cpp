@@ -47,8 +47,21 @@ struct Mesh {
     std::vector<uint32_t> triangles;
 };
 
+// Whether arrays[i] has the slots of an earlier array of the same text (a repeat).
+bool repeats_earlier(const uint8_t *data, const std::vector<zr_json_rows> &arrays, uint64_t i) {
+    const zr_json_rows &a = arrays[i];
+    for (uint64_t j = 0; j < i; ++j) {
+        const zr_json_rows &b = arrays[j];
+        if (b.first == a.first && b.rows == a.rows && b.integers == a.integers && b.end - b.begin == a.end - a.begin &&
+            std::memcmp(data + a.begin, data + b.begin, a.end - a.begin) == 0)
+            return true;
+    }
+    return false;
+}
+
 // The arrays found lie in the text, in order, apart, and their values in the buffer,
-// apart too; one worker finds what three find.
+// apart too, but for a repeat of an earlier one's text, which may have its slots; one
+// worker finds what three find.
 void scan_json(const uint8_t *data, size_t size) {
     std::vector<zr_json_rows> arrays(8), alone(8);
     std::vector<uint64_t> values(size / 2 + 1), values_alone(size / 2 + 1);
@@ -61,13 +74,15 @@ void scan_json(const uint8_t *data, size_t size) {
     uint64_t end = 0, slots = 0;
     for (uint64_t i = 0; i < n; ++i) {
         const zr_json_rows &a = arrays[i], &b = alone[i];
+        const bool again = a.first < slots;
         if (a.begin < end || a.end > size || a.end < a.begin + 7 || data[a.begin] != '[' || data[a.end - 1] != ']' ||
-            a.first < slots || a.rows == 0 || a.first + 3 * a.rows > values.size())
+            (again && !repeats_earlier(data, arrays, i)) || a.rows == 0 || a.first + 3 * a.rows > values.size())
             __builtin_trap();
         if (a.begin != b.begin || a.end != b.end || a.rows != b.rows || a.integers != b.integers ||
             a.first > a.begin / 2 || std::memcmp(&values[a.first], &values_alone[b.first], 24 * a.rows))
             __builtin_trap();
-        end = a.end, slots = a.first + 3 * a.rows;
+        end = a.end;
+        if (!again) slots = a.first + 3 * a.rows;
     }
     std::vector<zr_json_span> spans(size / 2 + 1);
     uint64_t n_spans = 0, after = 0;
@@ -80,6 +95,17 @@ void scan_json(const uint8_t *data, size_t size) {
             std::memchr(data + s.begin + 1, '\\', s.end - s.begin - 2))
             __builtin_trap();
         after = s.end;
+    }
+    // Each span is its own first, or has an earlier first with the same bytes.
+    std::vector<uint64_t> first(n_spans);
+    if (zr_json_first_alike(reinterpret_cast<const char *>(data), size, spans.data(), n_spans, first.data(),
+                            nullptr) != ZR_OK)
+        __builtin_trap();
+    for (uint64_t i = 0; i < n_spans; ++i) {
+        const zr_json_span &s = spans[i], &f = spans[first[i]];
+        if (first[i] > i || first[first[i]] != first[i] || f.end - f.begin != s.end - s.begin ||
+            std::memcmp(data + s.begin, data + f.begin, s.end - s.begin))
+            __builtin_trap();
     }
     // Decoded at once, each string gives what decoding it alone gives.
     std::vector<uint64_t> offsets(n_spans), decoded(n_spans);

@@ -223,7 +223,9 @@ void zr_workspace_free(zr_workspace *workspace);
  * values are those Python's json module gives: all integer literals within int64
  * become int64, else every value is the double nearest the literal. An array not of
  * that form, or with a number outside those types (1e400, 5e-324, 2^63), is left out:
- * the binding's own parser handles it, and reports its errors. */
+ * the binding's own parser handles it, and reports its errors. An array whose text is,
+ * byte for byte, one found before (a mesh written out again for each instance of it)
+ * may not be parsed again: it then has that one's slots (the same first). */
 typedef struct zr_json_rows {
     uint64_t begin, end; /* the array is text[begin, end), from '[' to ']' */
     uint64_t rows;       /* 3 * rows values, from slot `first` on */
@@ -253,6 +255,13 @@ typedef struct zr_json_span {
 
 int32_t zr_json_find_base64(const char *text, uint64_t length, uint64_t min_length,
                             zr_json_span *spans, uint64_t max_spans, uint64_t *n_spans, zr_error *err);
+
+/* For each span i of spans[0 .. n_spans) of text, first[i]: the index of an earlier span
+ * with the same bytes, itself first of its kind, or else i. A binding then decodes a
+ * string written out again for each instance of a mesh once. Only spans of 16 bytes or
+ * more are compared, each with at most the 4 last kept that begin with the same 16. */
+int32_t zr_json_first_alike(const char *text, uint64_t length, const zr_json_span *spans, uint64_t n_spans,
+                            uint64_t *first, zr_error *err);
 
 /* Decodes base64 in its canonical form: the RFC 4648 alphabet, length a multiple of
  * 4, '=' only as the last one or two characters, no whitespace. Any other text is

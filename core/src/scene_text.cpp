@@ -1,8 +1,9 @@
 // Reading scenes: the arrays of rows of three numbers in a scene's JSON text, parsed by
 // one worker per part of the text, so that the binding's JSON parser sees only the rest
 // (zr_json_find_rows);
-// and the base64 strings of the scene format's binary arrays, found (zr_json_find_base64)
-// and decoded (zr_base64_decode_spans, zr_base64_decode).
+// and the base64 strings of the scene format's binary arrays, found (zr_json_find_base64),
+// matched with their repeats (zr_json_first_alike) and decoded (zr_base64_decode_spans,
+// zr_base64_decode).
 #include "parallel.hpp"
 #include "status.hpp"
 
@@ -11,6 +12,8 @@
 #include <charconv>
 #include <cstring>
 #include <string>
+#include <unordered_map>
+#include <utility>
 #include <vector>
 #if defined(__x86_64__)
 #include <immintrin.h>
@@ -155,6 +158,54 @@ const char *skip_string(const char *p, const char *end) {
     return quote ? quote + 1 : end;
 }
 
+// Texts found before (an array's, a string's), each as the index its caller keeps,
+// looked up by their first 16 bytes. The text at p is an earlier one when it begins
+// with all of that one's bytes: both are whole arrays (or strings, quotes included), and
+// a whole array cannot begin another. At most 4 are kept per 16 bytes, so a text of many
+// arrays alike in their beginnings costs each at most 4 comparisons, none past the first
+// byte where the two differ.
+class SeenTexts {
+  public:
+    static constexpr uint64_t kKeyBytes = 16;
+
+    // The index of the earlier text that the `room` bytes at p begin with, or -1.
+    int64_t find(const char *p, uint64_t room) const {
+        if (room < kKeyBytes) return -1;
+        const auto bucket = buckets_.find(key(p));
+        if (bucket == buckets_.end()) return -1;
+        for (const Seen &seen : bucket->second.seen)
+            if (seen.length && seen.length <= room && std::memcmp(p, seen.text, seen.length) == 0)
+                return int64_t(seen.index);
+        return -1;
+    }
+
+    void add(const char *p, uint64_t length, uint64_t index) {
+        if (length < kKeyBytes) return;
+        Bucket &bucket = buckets_[key(p)];
+        bucket.seen[bucket.next++ % bucket.seen.size()] = {p, length, index};
+    }
+
+  private:
+    struct Seen {
+        const char *text = nullptr;
+        uint64_t length = 0, index = 0;
+    };
+    struct Bucket {
+        std::array<Seen, 4> seen;
+        size_t next = 0;
+    };
+    using Key = std::pair<uint64_t, uint64_t>;
+    struct KeyHash {
+        size_t operator()(const Key &k) const { return size_t(k.first * 0x9E3779B97F4A7C15u ^ k.second); }
+    };
+    static Key key(const char *p) {
+        Key k;
+        std::memcpy(&k.first, p, 8), std::memcpy(&k.second, p + 8, 8);
+        return k;
+    }
+    std::unordered_map<Key, Bucket, KeyHash> buckets_;
+};
+
 // Where each of `parts` near-equal parts of the text begins, moved past the string it
 // falls in, if any: a scan started there is in the state a scan from the start would
 // be in, but for the array it may be inside, which holds no "[[" for the scan to find.
@@ -178,11 +229,13 @@ std::vector<const char *> part_starts(const char *text, const char *end, int par
 // one. A worker's values start at slot b / 2, b where its first candidate begins, and
 // pack from there (so few pages are touched): an array of r rows takes at least 8r + 1
 // characters for its 3r values, so the next free slot never passes begin / 2 of the
-// next array, whichever worker finds it, and length / 2 slots hold them all.
+// next array, whichever worker finds it, and length / 2 slots hold them all. An array
+// whose text this worker found before is not parsed again: it shares those slots.
 void find_rows(const char *text, const char *from, const char *until, const char *end, uint64_t min_rows,
                uint64_t *slots, uint64_t max_values, std::vector<zr_json_rows> &found) {
     const char *p = from;
     uint64_t next = UINT64_MAX;  // the next free slot, from the first candidate on
+    SeenTexts seen;
     while (p < until) {
         if (*p == '"') {
             p = skip_string(p, end);
@@ -197,6 +250,15 @@ void find_rows(const char *text, const char *from, const char *until, const char
             ++p;
             continue;
         }
+        const int64_t same = seen.find(p, uint64_t(end - p));
+        if (same >= 0) {  // a mesh's array again (each instance of it has one): its values are there
+            zr_json_rows again = found[size_t(same)];
+            const uint64_t length = again.end - again.begin;
+            again.begin = uint64_t(p - text), again.end = again.begin + length;
+            found.push_back(again);
+            p += length;
+            continue;
+        }
         if (next == UINT64_MAX) next = uint64_t(p - text) / 2;
         const uint64_t first = std::min(next, max_values);
         RowsParser rows(p, end, slots + first, max_values - first);
@@ -204,6 +266,7 @@ void find_rows(const char *text, const char *from, const char *until, const char
         bool integers = false;
         if (rows.parse(n, integers) && n >= min_rows) {
             found.push_back({uint64_t(p - text), uint64_t(rows.position() - text), n, first, integers ? 1 : 0});
+            seen.add(p, uint64_t(rows.position() - p), found.size() - 1);
             next = first + 3 * n;
             p = rows.position();
         } else {
@@ -239,6 +302,26 @@ extern "C" int32_t zr_json_find_base64(const char *text, uint64_t length, uint64
             const uint64_t inside = uint64_t(value_close - value - 1);
             if (inside >= min_length && !std::memchr(value + 1, '\\', inside))
                 spans[(*n_spans)++] = {uint64_t(value - text), uint64_t(p - text)};
+        }
+    });
+}
+
+extern "C" int32_t zr_json_first_alike(const char *text, uint64_t length, const zr_json_span *spans,
+                                       uint64_t n_spans, uint64_t *first, zr_error *err) {
+    return zr::guarded(err, [&] {
+        if ((length && !text) || (n_spans && (!spans || !first))) throw zr::Invalid("text, spans, first: NULL");
+        zr::SeenTexts seen;
+        for (uint64_t i = 0; i < n_spans; ++i) {
+            const zr_json_span &s = spans[i];
+            if (s.begin > s.end || s.end > length)
+                throw zr::Invalid("spans[" + std::to_string(i) + "]: not a part of the text");
+            const int64_t same = seen.find(text + s.begin, s.end - s.begin);
+            if (same >= 0 && spans[same].end - spans[same].begin == s.end - s.begin) {
+                first[i] = first[same];
+                continue;
+            }
+            first[i] = i;
+            seen.add(text + s.begin, s.end - s.begin, i);
         }
     });
 }

@@ -200,10 +200,16 @@ def _number_rows(text: bytes) -> list[tuple[int, int, np.ndarray]]:
     status = lib.zr_json_find_rows(ffi.from_buffer(text), len(text), _MIN_ROWS, found, capacity, count,
                                    ffi.from_buffer(values, require_writable=True), len(values), 0, err)
     _core.check(status, err)
-    rows = []
+    rows, blocks = [], {}
     for a in found[0:count[0]]:
-        block = values[a.first:a.first + 3 * a.rows].view(np.int64 if a.integers else np.float64)
-        rows.append((a.begin, a.end, block.reshape(a.rows, 3)))
+        key = (a.first, a.rows, a.integers)
+        block = blocks.get(key)
+        if block is None:
+            block = values[a.first:a.first + 3 * a.rows].view(np.int64 if a.integers else np.float64).reshape(a.rows, 3)
+            blocks[key] = block
+        else:  # an array repeated in the text: one array for all, read-only as a primitive's mesh
+            block.flags.writeable = False
+        rows.append((a.begin, a.end, block))
     return rows
 
 
@@ -231,23 +237,35 @@ def _base64_strings(text: bytes) -> list[tuple[int, int, Base64Text]]:
     if not count:
         return []
     spans = np.frombuffer(ffi.buffer(found, count * ffi.sizeof("zr_json_span")), dtype=np.uint64).reshape(count, 2)
-    sizes = (spans[:, 1] - spans[:, 0] - 2) // 4 * 3
+    err = ffi.new("zr_error *")
+    first = np.empty(count, dtype=np.uint64)  # a string repeated (a mesh's, for each instance) is decoded once
+    _core.check(lib.zr_json_first_alike(ffi.from_buffer(text), len(text), found, count,
+                                        ffi.from_buffer("uint64_t[]", first, require_writable=True), err), err)
+    distinct = np.flatnonzero(first == np.arange(count, dtype=np.uint64))
+    unique = np.ascontiguousarray(spans[distinct])
+    sizes = (unique[:, 1] - unique[:, 0] - 2) // 4 * 3
     slots = (sizes + 63) // 64 * 64  # each array 64-byte aligned
-    offsets = np.zeros(count, dtype=np.uint64)
+    offsets = np.zeros(len(unique), dtype=np.uint64)
     np.cumsum(slots[:-1], out=offsets[1:])
     out = np.empty(int(slots.sum()), dtype=np.uint8)
-    written = np.empty(count, dtype=np.uint64)
-    err = ffi.new("zr_error *")
-    _core.check(lib.zr_base64_decode_spans(ffi.from_buffer(text), len(text), found, count,
-                                           ffi.from_buffer(out, require_writable=True), len(out),
+    written = np.empty(len(unique), dtype=np.uint64)
+    _core.check(lib.zr_base64_decode_spans(ffi.from_buffer(text), len(text), ffi.from_buffer("zr_json_span[]", unique),
+                                           len(unique), ffi.from_buffer(out, require_writable=True), len(out),
                                            ffi.from_buffer("uint64_t[]", offsets),
                                            ffi.from_buffer("uint64_t[]", written, require_writable=True),
                                            0, err), err)
-    view = memoryview(text)
     refused = np.iinfo(np.uint64).max
-    return [(begin, end, Base64Text(view[begin + 1:end - 1], out[at:at + size]))
-            for begin, end, at, size in zip(spans[:, 0].tolist(), spans[:, 1].tolist(), offsets.tolist(),
-                                            written.tolist()) if size != refused]
+    decoded = {}
+    for i, at, size in zip(distinct.tolist(), offsets.tolist(), written.tolist()):
+        if size != refused:
+            decoded[i] = out[at:at + size]
+    view, strings = memoryview(text), []
+    for k, (begin, end, i) in enumerate(zip(spans[:, 0].tolist(), spans[:, 1].tolist(), first.tolist())):
+        if i in decoded:
+            if i != k:  # one string's bytes for all its repeats: read-only, as a primitive's mesh
+                decoded[i].flags.writeable = False
+            strings.append((begin, end, Base64Text(view[begin + 1:end - 1], decoded[i])))
+    return strings
 
 
 def _base64_spans(text: bytes):
@@ -274,11 +292,11 @@ def parse_scene_json(text: str | bytes) -> Any:
     strings = _base64_strings(text)
     if not rows and not strings:
         return parse_json(original)
-    # Each array becomes {"<key>": i}, each string "<key>:i", in the text json sees; the
-    # key cannot be guessed.
+    # Each array becomes {"<key>": i}, each string {"<key>": -1 - i}, in the text json
+    # sees; the key cannot be guessed.
     key = "\\u0000zraster-" + os.urandom(8).hex()  # JSON text: \u0000 is a NUL character
     spans = sorted([(begin, end, b'{"%s": %d}' % (key.encode(), i)) for i, (begin, end, _) in enumerate(rows)] +
-                   [(begin, end, b'"%s:%d"' % (key.encode(), i)) for i, (begin, end, _) in enumerate(strings)])
+                   [(begin, end, b'{"%s": %d}' % (key.encode(), -1 - i)) for i, (begin, end, _) in enumerate(strings)])
     pieces, at = [], 0
     for begin, end, placeholder_text in spans:
         pieces += [text[at:begin], placeholder_text]
@@ -287,14 +305,11 @@ def parse_scene_json(text: str | bytes) -> Any:
     import json
 
     placeholder = json.loads('"' + key + '"')
-    string_placeholder = placeholder + ":"
 
     def pairs_hook(pairs):
         if len(pairs) == 1 and pairs[0][0] == placeholder:
-            return rows[pairs[0][1]][2]
-        for i, (name, value) in enumerate(pairs):
-            if type(value) is str and value.startswith(string_placeholder):
-                pairs[i] = (name, strings[int(value[len(string_placeholder):])][2])
+            i = pairs[0][1]
+            return rows[i][2] if i >= 0 else strings[-1 - i][2]
         return _unique_keys(pairs)
 
     try:
@@ -396,6 +411,8 @@ class _Reader:
         self.files = files
         self.cancel = cancel
         self.triangles = 0
+        self.checked = {}  # what shared() names -> (the value, kept so its id stays its own; the array checked)
+        self.mesh_files = {}  # name -> (positions, triangles) as read
 
     def check_cancel(self) -> None:
         if self.cancel is not None and self.cancel.is_set:
@@ -520,7 +537,35 @@ class _Reader:
                              f"{shape[0] * 3 * item.itemsize}")
         return np.frombuffer(raw, dtype=item).reshape(shape[0], 3)
 
+    def shared(self, value: Any, *context) -> tuple | None:
+        """A name for an array value that objects may share, and that is checked alike
+        wherever it is (the context saying how): the same numpy array, or the same bytes
+        decoded for a binary array of the same dtype and shape. None for any other."""
+        if type(value) is np.ndarray:
+            return (id(value),) + context
+        if type(value) is dict and value.keys() == self.BINARY_KEYS and type(value["base64"]) is Base64Text:
+            dtype, shape = value["dtype"], value["shape"]
+            if type(dtype) is str and type(shape) is list and len(shape) == 2 and type(shape[0]) is type(shape[1]) is int:
+                return (id(value["base64"].decoded), dtype, shape[0], shape[1]) + context
+        return None
+
+    def once(self, value: Any, context: tuple, check):
+        """check(value), or what it gave before for the same shared array: a mesh given
+        again for each of its instances is checked once (and so the core reads one array)."""
+        name = self.shared(value, *context)
+        if name is None:
+            return check(value)
+        seen = self.checked.get(name)
+        if seen is None:
+            seen = self.checked[name] = (value, check(value))
+        elif seen[1] is not value:  # made here and shared: read-only, as a primitive's mesh
+            seen[1].flags.writeable = False
+        return seen[1]
+
     def array(self, value: Any, path: str, *, indices: bool) -> np.ndarray:
+        return self.once(value, ("array", indices), lambda v: self.read_array(v, path, indices=indices))
+
+    def read_array(self, value: Any, path: str, *, indices: bool) -> np.ndarray:
         if isinstance(value, Mapping):
             arr = self.binary(value, path, indices=indices)
         elif isinstance(value, np.ndarray):
@@ -557,7 +602,10 @@ class _Reader:
                 "O": "mixed values"}.get(arr.dtype.kind, str(arr.dtype))
 
     def triangle_indices(self, value: Any, path: str, n_positions: int) -> np.ndarray:
-        arr = self.array(value, path, indices=True)
+        return self.once(value, ("triangles", n_positions), lambda v: self.read_triangles(v, path, n_positions))
+
+    def read_triangles(self, value: Any, path: str, n_positions: int) -> np.ndarray:
+        arr = self.read_array(value, path, indices=True)
         if arr.size:
             low = 0 if arr.dtype.kind == "u" else int(arr.min())
             if low < 0:
@@ -711,7 +759,11 @@ class _Reader:
     def mesh(self, value: Any, path: str):
         if isinstance(value, Mapping) and "file" in value:
             self.fields(value, path, ("file",))
-            raw_positions, raw_triangles = self.mesh_file(value["file"], f"{path}.file")
+            name = value["file"]
+            read = self.mesh_files.get(name) if type(name) is str else None  # a file named again: its arrays again
+            if read is None:
+                read = self.mesh_files[name] = self.mesh_file(name, f"{path}.file")
+            raw_positions, raw_triangles = read
             value = {"positions": raw_positions, "triangles": raw_triangles}
         d = self.fields(value, path, ("positions", "triangles", "normals"))
         for key in ("positions", "triangles"):

@@ -225,7 +225,8 @@ void zr_workspace_free(zr_workspace *workspace);
  * that form, or with a number outside those types (1e400, 5e-324, 2^63), is left out:
  * the binding's own parser handles it, and reports its errors. An array whose text is,
  * byte for byte, one found before (a mesh written out again for each instance of it)
- * may not be parsed again: it then has that one's slots (the same first). */
+ * may not be parsed again: it then has that one's slots (the same first). Only arrays of
+ * 1 KiB of text or more are looked for again. */
 typedef struct zr_json_rows {
     uint64_t begin, end; /* the array is text[begin, end), from '[' to ']' */
     uint64_t rows;       /* 3 * rows values, from slot `first` on */
@@ -258,8 +259,8 @@ int32_t zr_json_find_base64(const char *text, uint64_t length, uint64_t min_leng
 
 /* For each span i of spans[0 .. n_spans) of text, first[i]: the index of an earlier span
  * with the same bytes, itself first of its kind, or else i. A binding then decodes a
- * string written out again for each instance of a mesh once. Only spans of 16 bytes or
- * more are compared, each with at most the 4 last kept that begin with the same 16. */
+ * string written out again for each instance of a mesh once. Only spans of 1 KiB or
+ * more are compared, each with at most the 4 last kept that begin with the same 16 bytes. */
 int32_t zr_json_first_alike(const char *text, uint64_t length, const zr_json_span *spans, uint64_t n_spans,
                             uint64_t *first, zr_error *err);
 

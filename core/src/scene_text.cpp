@@ -158,19 +158,20 @@ const char *skip_string(const char *p, const char *end) {
     return quote ? quote + 1 : end;
 }
 
-// Texts found before (an array's, a string's), each as the index its caller keeps,
-// looked up by their first 16 bytes. The text at p is an earlier one when it begins
-// with all of that one's bytes: both are whole arrays (or strings, quotes included), and
-// a whole array cannot begin another. At most 4 are kept per 16 bytes, so a text of many
-// arrays alike in their beginnings costs each at most 4 comparisons, none past the first
-// byte where the two differ.
+// Texts of 1 KiB or more found before (an array's, a string's), each as the index its
+// caller keeps, looked up by their first 16 bytes: a shorter one costs about as much to
+// parse as to compare, and a table of them could outgrow the text. The text at p is an
+// earlier one when it begins with all of that one's bytes: both are whole arrays (or
+// strings, quotes included), and a whole array cannot begin another. At most 4 are kept
+// per 16 bytes, so a text of many arrays alike in their beginnings costs each at most 4
+// comparisons, none past the first byte where the two differ.
 class SeenTexts {
   public:
-    static constexpr uint64_t kKeyBytes = 16;
+    static constexpr uint64_t kMinBytes = 1024, kKeyBytes = 16;
 
     // The index of the earlier text that the `room` bytes at p begin with, or -1.
     int64_t find(const char *p, uint64_t room) const {
-        if (room < kKeyBytes) return -1;
+        if (room < kMinBytes) return -1;
         const auto bucket = buckets_.find(key(p));
         if (bucket == buckets_.end()) return -1;
         for (const Seen &seen : bucket->second.seen)
@@ -180,7 +181,7 @@ class SeenTexts {
     }
 
     void add(const char *p, uint64_t length, uint64_t index) {
-        if (length < kKeyBytes) return;
+        if (length < kMinBytes) return;
         Bucket &bucket = buckets_[key(p)];
         bucket.seen[bucket.next++ % bucket.seen.size()] = {p, length, index};
     }

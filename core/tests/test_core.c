@@ -401,42 +401,47 @@ static void test_rows_are_found_alike_by_any_workers(void) {
 }
 
 /* An array written again byte for byte (a mesh for each of its instances) has the
- * first one's slots; one that differs in a single character has its own. */
+ * first one's slots; one that differs in a single character has its own. So for strings. */
 static void test_repeated_rows_have_the_first_ones_slots(void) {
-    char rows[3][1024], text[4096];
+    static char rows[3][4096], text[16384], strings[8192];
+    static uint64_t values[8192];
     for (int k = 0; k < 3; ++k) {
         size_t at = 0;
-        for (int i = 0; i < 20; ++i)
+        for (int i = 0; i < 100; ++i) /* over 1 KiB: looked for again */
             at += (size_t)sprintf(rows[k] + at, "%s[%d, %d.5, -%d]", i ? ", " : "[", i + (k == 1 ? 100 : 0), i, i);
         sprintf(rows[k] + at, "]");
     }
-    rows[2][strlen(rows[2]) - 3] = '8'; /* the last row's -19 is -18 */
+    rows[2][strlen(rows[2]) - 3] = '8'; /* the last row's -99 is -98 */
     const size_t length = (size_t)sprintf(text, "{\"a\": %s, \"b\": %s, \"c\": %s, \"d\": %s}", rows[0], rows[1],
                                           rows[0], rows[2]);
     zr_json_rows arrays[8];
-    uint64_t values[2048], n = 0;
+    uint64_t n = 0;
     zr_error err;
-    CHECK(zr_json_find_rows(text, length, 1, arrays, 8, &n, values, 2048, 1, &err) == ZR_OK && n == 4);
-    CHECK(arrays[2].first == arrays[0].first && arrays[2].rows == 20 && arrays[2].end - arrays[2].begin == strlen(rows[0]));
+    CHECK(zr_json_find_rows(text, length, 1, arrays, 8, &n, values, 8192, 1, &err) == ZR_OK && n == 4);
+    CHECK(arrays[2].first == arrays[0].first && arrays[2].rows == 100 && arrays[2].end - arrays[2].begin == strlen(rows[0]));
     CHECK(arrays[1].first != arrays[0].first && arrays[3].first != arrays[0].first);
     double last[2];
-    memcpy(&last[0], &values[arrays[0].first + 59], 8), memcpy(&last[1], &values[arrays[3].first + 59], 8);
-    CHECK(last[0] == -19 && last[1] == -18);
+    memcpy(&last[0], &values[arrays[0].first + 299], 8), memcpy(&last[1], &values[arrays[3].first + 299], 8);
+    CHECK(last[0] == -99 && last[1] == -98);
 
-    const char *strings = "\"QUJDREVGR0hJSktMTU5PUA==\" \"UVJTVFVWV1hZWmFiY2RlZg==\" \"QUJDREVGR0hJSktMTU5PUA==\" "
-                          "\"QUJDREVGR0hJSktMTU5PUQ==\" \"QUJD\" \"QUJD\"";
+    /* "AAA...", "BBB...", "AAA...", "AAA...B" of 1200 characters, then "QUJD" twice */
+    const char fill[4] = {'A', 'B', 'A', 'A'};
     zr_json_span spans[6];
-    uint64_t first[6], n_spans = 0;
-    CHECK(zr_json_find_base64("{}", 2, 1, spans, 6, &n_spans, &err) == ZR_OK && n_spans == 0);
-    for (const char *p = strings; (p = strchr(p, '"')) != NULL; p = strchr(p + 1, '"') + 1)
-        spans[n_spans].begin = (uint64_t)(p - strings), spans[n_spans].end = (uint64_t)(strchr(p + 1, '"') + 1 - strings),
-        n_spans++;
-    CHECK(n_spans == 6);
-    CHECK(zr_json_first_alike(strings, strlen(strings), spans, 6, first, &err) == ZR_OK);
+    size_t at = 0;
+    for (int k = 0; k < 4; ++k) {
+        spans[k].begin = at;
+        strings[at++] = '"';
+        memset(strings + at, fill[k], 1200), at += 1200;
+        if (k == 3) strings[at - 1] = 'B';
+        strings[at++] = '"', spans[k].end = at, strings[at++] = ' ';
+    }
+    for (int k = 4; k < 6; ++k) spans[k].begin = at, at += (size_t)sprintf(strings + at, "\"QUJD\""), spans[k].end = at;
+    uint64_t first[6];
+    CHECK(zr_json_first_alike(strings, at, spans, 6, first, &err) == ZR_OK);
     CHECK(first[0] == 0 && first[1] == 1 && first[2] == 0 && first[3] == 3);
-    CHECK(first[4] == 4 && first[5] == 5); /* under 16 bytes: never compared */
-    spans[5].end = strlen(strings) + 1;
-    CHECK(zr_json_first_alike(strings, strlen(strings), spans, 6, first, &err) == ZR_INVALID);
+    CHECK(first[4] == 4 && first[5] == 5); /* under 1 KiB: never compared */
+    spans[5].end = at + 1;
+    CHECK(zr_json_first_alike(strings, at, spans, 6, first, &err) == ZR_INVALID);
 }
 
 static void test_sphere_counts(void) {

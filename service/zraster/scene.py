@@ -562,8 +562,9 @@ class _Reader:
             seen[1].flags.writeable = False
         return seen[1]
 
-    def array(self, value: Any, path: str, *, indices: bool) -> np.ndarray:
-        return self.once(value, ("array", indices), lambda v: self.read_array(v, path, indices=indices))
+    def vectors(self, value: Any, path: str) -> np.ndarray:
+        """Positions or normals: float64 (N, 3), finite."""
+        return self.once(value, ("vectors",), lambda v: self.read_array(v, path, indices=False))
 
     def read_array(self, value: Any, path: str, *, indices: bool) -> np.ndarray:
         if isinstance(value, Mapping):
@@ -769,14 +770,14 @@ class _Reader:
         for key in ("positions", "triangles"):
             if key not in d:
                 raise SceneError(f"{path}.{key}: required")
-        positions = self.array(d["positions"], f"{path}.positions", indices=False)
+        positions = self.vectors(d["positions"], f"{path}.positions")
         if len(positions) >= 2**31:
             raise SceneError(f"{path}.positions: more than 2^31 positions")
         triangles = self.triangle_indices(d["triangles"], f"{path}.triangles", len(positions))
         self.count_triangles(len(triangles), f"{path}.triangles")
         normals = None
         if d.get("normals") is not None:
-            normals = self.array(d["normals"], f"{path}.normals", indices=False)
+            normals = self.vectors(d["normals"], f"{path}.normals")
             if len(normals) != len(positions):
                 raise SceneError(f"{path}.normals: {len(normals)} normals for {len(positions)} positions")
         return positions, triangles, normals

@@ -526,7 +526,7 @@ def report(r: dict) -> str:
         lines.append(f"| {s['scene']} | " + " | ".join(f"{s['paths'][p] * 1e3:.1f}" if p in s["paths"] else "n/a"
                                                       for p in names) + " |")
     lines += ["", "POST /render to `zraster serve`, each client over one kept-alive HTTP connection: the scene as a "
-                  "client sends it (primitives, or written out as meshes in JSON lists or base64 arrays), PNG at the "
+                  "client sends it (primitives, or written out as meshes in JSON lists or base64 arrays: each sphere the primitive's mesh placed by its matrix, which the service reads once, or, no mesh repeated, each its own mesh in the world), PNG at the "
                   f"default zlib level {zraster.image.PNG_COMPRESSION} (zlib-ng, which the service preloads) unless "
                   "`?compression=0` (stored: ~10x the bytes). Medians of --reps requests "
                   "after one unmeasured, the two clients alternating. The ratio is the standard library's "

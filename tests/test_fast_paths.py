@@ -104,6 +104,21 @@ def test_a_big_mesh_without_normals_is_the_same_on_any_number_of_threads():
         np.testing.assert_array_equal(zraster.render_result(doc, linear=True, threads=threads).linear, first.linear)
 
 
+def test_the_band_buffers_held_depend_on_the_workers_and_not_on_which_band_each_took():
+    # 40 rows are bands of 16, 16 and 8 rows; one triangle lies in the short last band, the other in the first
+    def scene(y: float) -> dict:
+        return {"width": 64, "height": 40, "camera": {"projection": "orthographic"}, "ambient": 1,
+                "objects": [{"mesh": {"positions": [[-0.5, y, 0], [0.5, y, 0], [0, y + 0.2, 0]],
+                                      "triangles": [[0, 1, 2]]}}]}
+    low, high = scene(-0.9), scene(0.7)
+    drawn = [np.flatnonzero(zraster.render_result(d).image.any(axis=(1, 2))) for d in (low, high)]
+    assert drawn[0].min() >= 32 and drawn[1].max() < 16
+    one = {name: zraster.render_result(d, threads=1).stats.memory_bands for name, d in (("low", low), ("high", high))}
+    assert one["low"] == one["high"] > 0
+    for d in (low, high):  # whichever worker drew the one band, each holds a band's buffers
+        assert {zraster.render_result(d, threads=2).stats.memory_bands for _ in range(20)} == {2 * one["low"]}
+
+
 def test_the_widest_path_is_the_default_and_unknown_ones_are_refused():
     assert zraster.render_result({"width": 4, "height": 4}).stats.simd == PATHS[-1]
     with pytest.raises(ValueError, match="simd: expected one of auto, baseline, avx2, avx512"):

@@ -175,7 +175,7 @@ typedef struct zr_stats {
     uint64_t memory_geometry;     /* bytes of the arrays transform, cull and setup filled
                                      (vertices, triangles, bins) */
     uint64_t memory_bands;        /* bytes of the workers' band buffers (depth, owner,
-                                     samples), at their largest */
+                                     samples), each sized for a full band */
     double seconds_setup;         /* lights, matrices, vertex transform */
     double seconds_cull_clip;     /* back faces, view volume, clipping */
     /* The bands are rasterized, shaded and resolved in parallel, and their rows given

@@ -246,11 +246,23 @@ class FinalRows {
     std::mutex mutex_;
 };
 
+// Every worker's buffers are sized for a full band before any is taken, so what they hold
+// (stats.memory_bands) does not depend on which worker took which band.
+void reserve_band_buffers(const Frame &f, Band &b, bool keep_depth) {
+    const size_t samples = size_t(f.band_rows) * size_t(f.n) * size_t(f.sw);
+    if (f.depth_test || keep_depth) b.depth.reserve(samples);
+    b.owner.reserve(samples);
+    if (f.n != 1) b.pixel_sum.reserve(size_t(f.band_rows) * size_t(f.width));
+    b.row_color.reserve(size_t(f.sw));
+}
+
 // Rasterize, shade and resolve every band; workers take the next band until none is left.
 void run_bands(Frame &f, const zr_target &target) {
     const int bands = int(f.bin_start.size()) - 1;
     const int workers = std::max(1, std::min(f.threads, bands));
     std::vector<Band> band(static_cast<size_t>(workers));  // one set of buffers per worker, reused
+    if (f.bin_start.back() > f.bin_start.front())  // some band has a triangle to draw
+        for (Band &b : band) reserve_band_buffers(f, b, target.depth != nullptr);
     std::atomic<int> next{0};
     FinalRows final_rows(f, target, bands);
     auto work = [&](Band &b) {

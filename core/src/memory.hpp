@@ -1,7 +1,9 @@
 // The allocator of a render's big arrays (vertices, triangles, bins): resize() leaves
 // elements unset, as every one is written before it is read; zero-filling them first
-// would cost a pass over up to a few hundred MB. (Huge pages were tried and dropped:
-// the kernel's compaction made a cold 1M-triangle render twice as slow.)
+// would cost a pass over up to a few hundred MB. (Huge pages were tried twice and dropped:
+// on a VM that hands free 2 MB blocks back to its host, as virtio-balloon free page
+// reporting does, a fresh huge page costs ~12 us per 4 KiB against ~2.7 for a small page,
+// and a cold 1M-triangle render was no faster, with some runs more than twice as slow.)
 #pragma once
 
 #include <cstddef>

@@ -129,6 +129,35 @@ def test_the_widest_path_is_the_default_and_unknown_ones_are_refused():
 
 # ---- workspaces ---------------------------------------------------------------
 
+def test_each_object_reaches_the_core_with_its_own_arrays_matrix_and_material():
+    # Objects differing in every field, three sharing the cube's arrays: what zr_render reads, field by field.
+    rng = np.random.default_rng(5)
+    mesh = {"positions": rng.normal(size=(7, 3)), "normals": rng.normal(size=(7, 3)),
+            "triangles": rng.integers(0, 7, (4, 3)).astype(np.uint32)}
+    doc = {"objects": [{"mesh": mesh, "transform": {"rotate_deg": [10, 20, 30], "scale": [1, 2, 3]},
+                        "material": {"color": [0.1, 0.2, 0.3], "ka": 0.4, "kd": 0.5, "ks": 0.6, "ns": 7}},
+                       {"mesh": dict(mesh, normals=None)},
+                       *({"primitive": {"type": "cube", "size": 1}, "transform": {"translate": [x, -x, 2 * x]},
+                          "material": {"ks": x}} for x in (1, 2, 3))]}
+    scene = zraster.load(doc)
+    ffi, keep = _core.ffi, []
+    packed = _pack(scene, keep, 1, None)
+    assert packed.n_objects == 5
+    address = lambda a: int(ffi.cast("uintptr_t", ffi.from_buffer(a)))  # noqa: E731
+    for c, o in zip(packed.objects[0:5], scene.objects):
+        assert int(ffi.cast("uintptr_t", c.positions)) == address(o.positions)
+        assert int(ffi.cast("uintptr_t", c.triangles)) == address(o.triangles)
+        assert c.normals == ffi.NULL if o.normals is None else int(ffi.cast("uintptr_t", c.normals)) == address(o.normals)
+        assert (c.n_positions, c.n_triangles) == (len(o.positions), len(o.triangles))
+        assert list(c.matrix) == o.matrix.ravel().tolist()
+        m = o.material
+        assert (list(c.material.color), c.material.ka, c.material.kd, c.material.ks, c.material.ns) == \
+            (list(m.color), m.ka, m.kd, m.ks, m.ns)
+        assert c.convex == int(o.convex)
+    assert scene.objects[2].positions is scene.objects[4].positions and packed.objects[2].positions == packed.objects[4].positions
+    assert [o.convex for o in scene.objects] == [False, False, True, True, True]
+
+
 def raw_render(scene: zraster.Scene, workspace) -> tuple[int, str, np.ndarray]:
     """zr_render straight through cffi, with the workspace given (or ffi.NULL)."""
     ffi, lib = _core.ffi, _core.lib

@@ -100,6 +100,59 @@ def _give_back(workspace) -> None:
 atexit.register(_idle.clear)
 
 
+# zr_object's fields as numpy sees them, each at its path in the struct.
+_OBJECT_FIELDS = (("positions", np.uintp, ("positions",)), ("normals", np.uintp, ("normals",)),
+                  ("triangles", np.uintp, ("triangles",)), ("n_positions", np.uint64, ("n_positions",)),
+                  ("n_triangles", np.uint64, ("n_triangles",)), ("matrix", (np.float64, (4, 4)), ("matrix",)),
+                  ("color", (np.float64, (3,)), ("material", "color")), ("ka", np.float64, ("material", "ka")),
+                  ("kd", np.float64, ("material", "kd")), ("ks", np.float64, ("material", "ks")),
+                  ("ns", np.float64, ("material", "ns")), ("convex", np.int32, ("convex",)))
+_object_record: np.dtype | None = None
+
+
+def _object_fields() -> np.dtype:
+    """zr_object as a numpy record at cffi's offsets, so a scene's objects are filled one
+    field for all at a time: 30k objects in ~30 ms, against ~75 a struct at a time."""
+    global _object_record
+    if _object_record is None:
+        ffi = _core.ffi
+        _object_record = np.dtype({"names": [name for name, _, _ in _OBJECT_FIELDS],
+                                   "formats": [kind for _, kind, _ in _OBJECT_FIELDS],
+                                   "offsets": [ffi.offsetof("zr_object", *path) for _, _, path in _OBJECT_FIELDS],
+                                   "itemsize": ffi.sizeof("zr_object")})
+    return _object_record
+
+
+def _fill_objects(objects, scene_objects: tuple, keep: list) -> None:
+    """Fill the zr_object array from the Scene's objects; keep gets one view of each array
+    (shared by every object that holds it), which the pointers are borrowed from."""
+    if not scene_objects:
+        return
+    ffi = _core.ffi
+    addresses: dict = {}
+
+    def address(ctype: str, array: np.ndarray) -> int:
+        a = addresses.get(id(array))
+        if a is None:
+            view = ffi.from_buffer(ctype, array)
+            keep.append(view)
+            a = addresses[id(array)] = int(ffi.cast("uintptr_t", view))
+        return a
+
+    table = np.frombuffer(ffi.buffer(objects), dtype=_object_fields())[:len(scene_objects)]
+    table["positions"] = [address("double[]", o.positions) for o in scene_objects]
+    table["triangles"] = [address("uint32_t[]", o.triangles) for o in scene_objects]
+    table["normals"] = [0 if o.normals is None else address("double[]", o.normals) for o in scene_objects]
+    table["n_positions"] = [len(o.positions) for o in scene_objects]
+    table["n_triangles"] = [len(o.triangles) for o in scene_objects]
+    table["matrix"] = [o.matrix for o in scene_objects]
+    materials = [o.material for o in scene_objects]
+    table["color"] = [m.color for m in materials]
+    for name in ("ka", "kd", "ks", "ns"):
+        table[name] = [getattr(m, name) for m in materials]
+    table["convex"] = [o.convex for o in scene_objects]
+
+
 def _pack(scene: Scene, keep: list, threads: int, cancel: Cancel | None, debug_faces: bool = False,
           simd: str = "auto"):
     """The zr_scene for a Scene; keep holds every buffer the structs point into."""
@@ -126,17 +179,7 @@ def _pack(scene: Scene, keep: list, threads: int, cancel: Cancel | None, debug_f
 
     objects = ffi.new("zr_object[]", max(1, len(scene.objects)))
     keep.append(objects)
-    for dst, o in zip(objects, scene.objects):
-        views = (ffi.from_buffer("double[]", o.positions), ffi.from_buffer("uint32_t[]", o.triangles),
-                 ffi.NULL if o.normals is None else ffi.from_buffer("double[]", o.normals))
-        keep.extend(views)  # the pointers below are only borrowed from these
-        dst.positions, dst.triangles, dst.normals = views
-        dst.n_positions, dst.n_triangles = len(o.positions), len(o.triangles)
-        dst.matrix = o.matrix.ravel().tolist()
-        m = o.material
-        dst.material.color = list(m.color)
-        dst.material.ka, dst.material.kd, dst.material.ks, dst.material.ns = m.ka, m.kd, m.ks, m.ns
-        dst.convex = int(o.convex)
+    _fill_objects(objects, scene.objects, keep)
     s.objects, s.n_objects = objects, len(scene.objects)
 
     r = scene.render

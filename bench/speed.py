@@ -35,6 +35,7 @@ import numpy as np  # noqa: E402
 
 import zraster  # noqa: E402
 from zraster.cli import ZLIB_NG, with_zlib_ng  # noqa: E402
+from zraster.render import _pack  # noqa: E402  (timed alone: the binding's part of a render)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 import reference  # noqa: E402  (its look_at and perspective, the same matrices as glm's)
@@ -56,6 +57,18 @@ def spheres(n: int, width: int, height: int, spread: float, segments: int = 40, 
                         "material": {"color": [float(c) for c in rng.uniform(0.2, 1, 3)], "ks": 0.4, "ns": 40}})
     return {"width": width, "height": height, "ambient": 0.1, "background": [0.05, 0.05, 0.08],
             "camera": {"eye": [0, 0, 6 if n > 3 else 4], "fov_y_deg": 50}, "lights": LIGHTS, "objects": objects}
+
+
+def cubes(per_side: int, width: int, height: int) -> dict:
+    """A grid of small cubes, each its own object with its own color: a scene whose cost is
+    in its objects, not its triangles."""
+    rng = np.random.default_rng(2)
+    objects = [{"primitive": {"type": "cube", "size": 0.7},
+                "transform": {"translate": [i - per_side / 2, float(rng.uniform(0, 0.5)), j - per_side / 2]},
+                "material": {"color": [float(c) for c in rng.uniform(0.2, 1, 3)]}}
+               for i in range(per_side) for j in range(per_side)]
+    return {"width": width, "height": height, "ambient": 0.15, "lights": LIGHTS, "objects": objects,
+            "camera": {"eye": [0, 0.7 * per_side, 0.9 * per_side], "fov_y_deg": 55, "far": 5.0 * per_side}}
 
 
 def wavy(quads_per_side: int, width: int, height: int) -> dict:
@@ -363,28 +376,55 @@ def stages(body: bytes) -> dict:
     runs = []
     for _ in range(5):
         scene, parse = timed(lambda: zraster.load(body))
+        _, pack = timed(lambda: _pack(scene, [], 0, None))
         result = zraster.render_result(scene)
         _, encode = timed(lambda: zraster.encode(result.image, "png"))
         s = result.stats
         _, serial = timed(lambda: zraster.encode(zraster.render(scene), "png"))
         _, overlapped = timed(lambda: zraster.render_png(scene))
-        runs.append((parse, s.seconds_setup, s.seconds_cull_clip, s.seconds_raster, s.seconds_shade,
+        runs.append((parse, pack, s.seconds_setup, s.seconds_cull_clip, s.seconds_raster, s.seconds_shade,
                      s.seconds_resolve, encode, serial, overlapped))
-    parse, setup, cull, raster, shade, resolve, encode, serial, overlapped = (statistics.median(c) for c in zip(*runs))
+    parse, pack, setup, cull, raster, shade, resolve, encode, serial, overlapped = (statistics.median(c)
+                                                                                    for c in zip(*runs))
     parse_mb = _load_peak_growth(body)
     tracemalloc.start()
     encode_mb = traced(lambda: zraster.encode(result.image, "png"))
     tracemalloc.stop()
-    return {"parse + validate": (parse, parse_mb), "transform": (setup, None),
+    return {"parse + validate": (parse, parse_mb), "the binding: the scene into the core's structs": (pack, None),
+            "transform": (setup, None),
             "cull, clip, setup, bin": (cull, s.memory_geometry), "raster + depth": (raster, None),
             "shade": (shade, s.memory_bands), "resolve": (resolve, None), "encode PNG": (encode, encode_mb),
             "render, then encode PNG": (serial, None),
             "render while encoding finished rows (render_png, as the service does)": (overlapped, None)}
 
 
-def measure(quick: bool, reps: int) -> dict:
+def post_medians(port: int, client, url: str, body: bytes, query: str, reps: int) -> tuple[float, float]:
+    """Medians of reps POST /render of body, by http.client and by httpx alternating, after
+    one of each unmeasured (the server's first requests of a body: its memory is then reused)."""
     import http.client
 
+    # Opened here: the server closes a connection left idle for 5 s.
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
+
+    def post():
+        conn.request("POST", "/render" + query, body=body, headers={"content-type": "application/json"})
+        r = conn.getresponse()
+        data = r.read()
+        assert r.status == 200, data[:300]
+
+    def post_httpx():
+        r = client.post(url + "/render" + query, content=body, headers={"content-type": "application/json"})
+        assert r.status_code == 200, r.text[:300]
+    post(), post_httpx()
+    times = {post: [], post_httpx: []}
+    for _ in range(reps):  # alternating
+        for send, t in times.items():
+            t.append(_median(send, 1))
+    conn.close()
+    return statistics.median(times[post]), statistics.median(times[post_httpx])
+
+
+def measure(quick: bool, reps: int) -> dict:
     import httpx
     results = {"scenes": [], "scaling": [], "simd": [], "stages": [], "end_to_end": []}
     from bench.server import start_server
@@ -434,30 +474,23 @@ def measure(quick: bool, reps: int) -> dict:
             results["simd"].append({"scene": name, "paths": {k: statistics.median(v) for k, v in paths.items()}})
             for form, body in bodies(original).items():
                 for query in ("", "?compression=0") if form == "primitives" else ("",):
-                    # Opened here: the server closes a connection left idle for 5 s.
-                    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
-
-                    def post():
-                        conn.request("POST", "/render" + query, body=body, headers={"content-type": "application/json"})
-                        r = conn.getresponse()
-                        data = r.read()
-                        assert r.status == 200, data[:300]
-
-                    def post_httpx():
-                        r = client.post(url + "/render" + query, content=body, headers={"content-type": "application/json"})
-                        assert r.status_code == 200, r.text[:300]
-                    post(), post_httpx()  # the server's first requests of this body: its memory is then reused
-                    times = {post: [], post_httpx: []}
-                    for _ in range(reps):  # alternating
-                        for send, t in times.items():
-                            t.append(_median(send, 1))
-                    conn.close()
+                    post, post_httpx = post_medians(port, client, url, body, query, reps)
                     results["end_to_end"].append({"scene": name, "body": form + (" " + query if query else ""),
-                                                  "bytes": len(body), "core": z,
-                                                  "post_render": statistics.median(times[post]),
-                                                  "post_render_httpx": statistics.median(times[post_httpx])})
+                                                  "bytes": len(body), "core": z, "post_render": post,
+                                                  "post_render_httpx": post_httpx})
                 if scene.triangle_count >= 100_000 and "repeated" not in form:
                     results["stages"].append({"scene": name, "body": form, "stages": stages(body)})
+        # A scene whose time is in its objects: reading each one in Python, not the core's work.
+        name, doc = ("400 cubes", cubes(20, 320, 180)) if quick else \
+            ("10k cubes, each its own object (120k triangles, 1920x1080)", cubes(100, 1920, 1080))
+        body = json.dumps(doc).encode()
+        scene = zraster.load(body)
+        zraster.render(scene)
+        z = _median(lambda: zraster.render(scene), reps)
+        post, post_httpx = post_medians(port, client, url, body, "", reps)
+        results["end_to_end"].append({"scene": name, "body": "primitives", "bytes": len(body), "core": z,
+                                      "post_render": post, "post_render_httpx": post_httpx})
+        results["stages"].append({"scene": name, "body": "primitives", "stages": stages(body)})
     finally:
         client.close()
         proc.terminate()

@@ -9,6 +9,7 @@ concurrent renders use every core while the event loop stays free.
 from __future__ import annotations
 
 import asyncio
+import gc
 import importlib.resources
 import json
 import os
@@ -26,7 +27,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 
-from . import __version__, schema
+from . import __version__, image, schema
 from ._core import CORE_VERSION
 from .color import convert
 from .diagram import chromaticity_png
@@ -240,6 +241,26 @@ def _reuse_freed_memory() -> None:
         mallopt(m_trim_threshold, 256 << 20)
 
 
+@contextmanager
+def _startup_heap_frozen():
+    """Leave the objects alive at start-up (modules, the app: never garbage) out of the
+    garbage collections while the app runs.
+
+    A scene of many objects is read into dicts and records by the hundred thousand, and
+    the collector's passes over the older generations scanned the whole start-up heap
+    again each time: POST /render of 10k cubes took 221 ms instead of 187 (medians of four
+    alternating pairs of servers; the 400k spheres' 34 ms are the same). What requests allocate is collected as before. Unfrozen at
+    shutdown, so that the interpreter's exit frees them (nanobind, OpenImageIO's binding,
+    reports what it does not)."""
+    image.load_encoder()  # loaded now rather than in the first request, and frozen with the rest
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings.from_env()
 
@@ -248,7 +269,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.settings = settings
         app.state.started = time.time()
         _reuse_freed_memory()
-        yield
+        with _startup_heap_frozen():
+            yield
 
     app = FastAPI(title="zraster", version=__version__, lifespan=lifespan,
                   description="Render a JSON scene to an image with the lecture's z-buffer pipeline; "

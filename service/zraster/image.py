@@ -40,6 +40,11 @@ def _oiio():
     return OpenImageIO
 
 
+def load_encoder() -> None:
+    """Import OpenImageIO now, not at the first image (a server's start-up)."""
+    _oiio()
+
+
 def encode(pixels: np.ndarray, fmt: str = "png", *, compression: int = PNG_COMPRESSION) -> bytes:
     """Encode an (H, W, 3) image (uint8 for png and tiff, float32 for exr) or an (H, W) one
     (uint16 for png, float32 for exr: a depth image).

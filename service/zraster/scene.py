@@ -833,10 +833,12 @@ class _Reader:
         t = self.vec3(d["translate"], f"{path}.translate") if "translate" in d else (0.0, 0.0, 0.0)
         angles = (tuple(math.radians(a) for a in self.vec3(d["rotate_deg"], f"{path}.rotate_deg"))
                   if "rotate_deg" in d else (0.0, 0.0, 0.0))
-        scale = d.get("scale", 1.0)
-        s = self.vec3(scale, f"{path}.scale") if isinstance(scale, (list, tuple)) else (self.number(scale, f"{path}.scale"),) * 3
-        if 0 in s:
-            raise SceneError(f"{path}.scale: must not be zero")
+        s = (1.0, 1.0, 1.0)
+        if "scale" in d:
+            scale = d["scale"]
+            s = self.vec3(scale, f"{path}.scale") if isinstance(scale, (list, tuple)) else (self.number(scale, f"{path}.scale"),) * 3
+            if 0 in s:
+                raise SceneError(f"{path}.scale: must not be zero")
         return compose_trs(t, angles, s)
 
     def matrix(self, value: Any, path: str) -> list:

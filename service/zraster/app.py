@@ -249,9 +249,9 @@ def _startup_heap_frozen():
     A scene of many objects is read into dicts and records by the hundred thousand, and
     the collector's passes over the older generations scanned the whole start-up heap
     again each time: POST /render of 10k cubes took 221 ms instead of 187 (medians of four
-    alternating pairs of servers; the 400k spheres' 34 ms are the same). What requests allocate is collected as before. Unfrozen at
-    shutdown, so that the interpreter's exit frees them (nanobind, OpenImageIO's binding,
-    reports what it does not)."""
+    alternating pairs of servers; the 400k spheres' 34 ms are the same). What requests
+    allocate is collected as before. Unfrozen at shutdown, so that the interpreter's exit
+    frees them (nanobind, OpenImageIO's binding, reports what it does not)."""
     image.load_encoder()  # loaded now rather than in the first request, and frozen with the rest
     gc.collect()
     gc.freeze()

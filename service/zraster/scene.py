@@ -71,7 +71,6 @@ class Material(Record):
 
 
 _DEFAULT_MATERIAL = Material()
-_FLOAT_OR_INT = frozenset((float, int))  # JSON's numbers: bool, a subclass of int, is not one
 
 
 class Object(Record):
@@ -462,15 +461,11 @@ class _Reader:
         return int(value)
 
     def vec3(self, value: Any, path: str, *, minimum: float | None = None) -> tuple[float, float, float]:
-        if type(value) is list and len(value) == 3:  # JSON's three finite numbers: every check at once
+        if type(value) is list and len(value) == 3:  # JSON's three finite floats: every check at once
             x, y, z = value
-            if type(x) is float and type(y) is float and type(z) is float:
-                if math.isfinite(x * 0 + y * 0 + z * 0) and (minimum is None or min(x, y, z) >= minimum):
-                    return x, y, z
-            elif {type(x), type(y), type(z)} <= _FLOAT_OR_INT and max(abs(x), abs(y), abs(z)) < 1e300:
-                x, y, z = float(x), float(y), float(z)  # in range, so no int overflows a double
-                if math.isfinite(x * 0 + y * 0 + z * 0) and (minimum is None or min(x, y, z) >= minimum):
-                    return x, y, z
+            if (type(x) is float and type(y) is float and type(z) is float and math.isfinite(x * 0 + y * 0 + z * 0)
+                    and (minimum is None or min(x, y, z) >= minimum)):
+                return x, y, z
         if isinstance(value, np.ndarray):
             value = value.tolist()
         if not isinstance(value, (list, tuple)):
@@ -836,7 +831,8 @@ class _Reader:
         s = (1.0, 1.0, 1.0)
         if "scale" in d:
             scale = d["scale"]
-            s = self.vec3(scale, f"{path}.scale") if isinstance(scale, (list, tuple)) else (self.number(scale, f"{path}.scale"),) * 3
+            s = (self.vec3(scale, f"{path}.scale") if isinstance(scale, (list, tuple))
+                 else (self.number(scale, f"{path}.scale"),) * 3)
             if 0 in s:
                 raise SceneError(f"{path}.scale: must not be zero")
         return compose_trs(t, angles, s)

@@ -100,27 +100,22 @@ def _give_back(workspace) -> None:
 atexit.register(_idle.clear)
 
 
-# zr_object's fields as numpy sees them, each at its path in the struct.
-_OBJECT_FIELDS = (("positions", np.uintp, ("positions",)), ("normals", np.uintp, ("normals",)),
-                  ("triangles", np.uintp, ("triangles",)), ("n_positions", np.uint64, ("n_positions",)),
-                  ("n_triangles", np.uint64, ("n_triangles",)), ("matrix", (np.float64, (4, 4)), ("matrix",)),
-                  ("color", (np.float64, (3,)), ("material", "color")), ("ka", np.float64, ("material", "ka")),
-                  ("kd", np.float64, ("material", "kd")), ("ks", np.float64, ("material", "ks")),
-                  ("ns", np.float64, ("material", "ns")), ("convex", np.int32, ("convex",)))
-_object_record: np.dtype | None = None
-
-
-def _object_fields() -> np.dtype:
+def _object_record() -> np.dtype:
     """zr_object as a numpy record at cffi's offsets, so a scene's objects are filled one
     field for all at a time: 30k objects in ~30 ms, against ~75 a struct at a time."""
-    global _object_record
-    if _object_record is None:
-        ffi = _core.ffi
-        _object_record = np.dtype({"names": [name for name, _, _ in _OBJECT_FIELDS],
-                                   "formats": [kind for _, kind, _ in _OBJECT_FIELDS],
-                                   "offsets": [ffi.offsetof("zr_object", *path) for _, _, path in _OBJECT_FIELDS],
-                                   "itemsize": ffi.sizeof("zr_object")})
-    return _object_record
+    ffi = _core.ffi
+    fields = (("positions", np.uintp, ("positions",)), ("normals", np.uintp, ("normals",)),
+              ("triangles", np.uintp, ("triangles",)), ("n_positions", np.uint64, ("n_positions",)),
+              ("n_triangles", np.uint64, ("n_triangles",)), ("matrix", (np.float64, (4, 4)), ("matrix",)),
+              ("color", (np.float64, (3,)), ("material", "color")), ("ka", np.float64, ("material", "ka")),
+              ("kd", np.float64, ("material", "kd")), ("ks", np.float64, ("material", "ks")),
+              ("ns", np.float64, ("material", "ns")), ("convex", np.int32, ("convex",)))
+    return np.dtype({"names": [name for name, _, _ in fields], "formats": [kind for _, kind, _ in fields],
+                     "offsets": [ffi.offsetof("zr_object", *path) for _, _, path in fields],
+                     "itemsize": ffi.sizeof("zr_object")})
+
+
+_OBJECT_RECORD = _object_record()
 
 
 def _fill_objects(objects, scene_objects: tuple, keep: list) -> None:
@@ -139,7 +134,7 @@ def _fill_objects(objects, scene_objects: tuple, keep: list) -> None:
             a = addresses[id(array)] = int(ffi.cast("uintptr_t", view))
         return a
 
-    table = np.frombuffer(ffi.buffer(objects), dtype=_object_fields())[:len(scene_objects)]
+    table = np.frombuffer(ffi.buffer(objects), dtype=_OBJECT_RECORD)[:len(scene_objects)]
     table["positions"] = [address("double[]", o.positions) for o in scene_objects]
     table["triangles"] = [address("uint32_t[]", o.triangles) for o in scene_objects]
     table["normals"] = [0 if o.normals is None else address("double[]", o.normals) for o in scene_objects]

@@ -581,6 +581,152 @@ def test_an_unrotated_transform_is_its_scale_bit_for_bit(scale):
     assert np.array_equal(shortcut.view(np.uint64), general.view(np.uint64))  # -0.0 is not 0.0
 
 
+# ---- a list of many primitives, read by the core ------------------------------
+
+def assert_same_objects(fast: zraster.Scene, slow: zraster.Scene) -> None:
+    """Every array bit for bit (-0.0 is not 0.0), every material and flag equal."""
+    assert len(fast.objects) == len(slow.objects)
+    for a, b in zip(fast.objects, slow.objects):
+        for name in ("positions", "normals", "triangles", "matrix"):
+            x, y = getattr(a, name), getattr(b, name)
+            assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes(), name
+        assert (a.material, a.convex) == (b.material, b.convex)
+
+
+def load_both(text: str, limits=None):
+    """load of the text (the fast path) and of json's document (the reader's own path):
+    the same scene, or the same error (then None)."""
+    from zraster.scene import parse_json
+    try:
+        slow = zraster.load(parse_json(text.encode()), limits)
+    except zraster.SceneError as e:
+        with pytest.raises(type(e)) as fast_error:
+            zraster.load(text, limits)
+        assert str(fast_error.value) == str(e)
+        return None
+    fast = zraster.load(text, limits)
+    assert_same_objects(fast, slow)
+    return fast
+
+
+PLAIN = st.one_of(st.floats(0.01, 100), st.integers(1, 50))
+NUMBER = st.one_of(PLAIN, st.sampled_from([9007199254740993, 1e-300, 2.5e300]))
+VECTOR = st.lists(st.one_of(NUMBER, st.floats(-100, 100), st.sampled_from([0, -0.0])), min_size=3, max_size=3)
+FIELDS = {"cube": ("size",), "sphere": ("radius", "segments", "rings"), "pyramid": ("base", "height"), "plane": ("size",)}
+
+
+@st.composite
+def primitive_objects(draw):
+    """A primitive object in any of the forms the scene format allows."""
+    kind = draw(st.sampled_from(sorted(FIELDS)))
+    primitive = {"type": kind}
+    for name in draw(st.lists(st.sampled_from(FIELDS[kind]), unique=True)):
+        primitive[name] = draw(st.integers(3, 6) if name in ("segments", "rings") else NUMBER)
+    o = {"primitive": primitive}
+    parts = {"translate": VECTOR, "rotate_deg": st.one_of(VECTOR, st.just([0, 0, 0]), st.just([0.0, 1e-320, 0])),
+             "scale": st.one_of(PLAIN, st.lists(st.one_of(PLAIN, PLAIN.map(lambda x: -x)), min_size=3, max_size=3)),
+             "color": VECTOR.map(lambda v: [abs(x) for x in v]),
+             "ka": NUMBER, "kd": NUMBER, "ks": st.one_of(NUMBER, st.just(0)), "ns": NUMBER}
+    for part, names in (("transform", ("translate", "rotate_deg", "scale")), ("material", ("color", "ka", "kd", "ks", "ns"))):
+        if draw(st.booleans()):
+            o[part] = {name: draw(parts[name]) for name in draw(st.lists(st.sampled_from(names), unique=True))}
+    return o
+
+
+@settings(max_examples=EXAMPLES * 4, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+          derandomize=os.environ.get("ZRASTER_STRESS_RANDOM") is None)
+@given(st.lists(primitive_objects(), min_size=1, max_size=12), st.sampled_from([None, -1, 0]),
+       st.sampled_from([None, (", ", ": "), (",", ":")]), st.booleans())
+def test_a_list_of_primitives_loads_as_the_reader_reads_each_object(objects, cap, separators, first):
+    from zraster.scene import FAST_JSON_BYTES
+    limits = None
+    if cap is not None:  # a triangle limit one short of the scene's, or just enough
+        limits = zraster.Limits(max_triangles=zraster.load({"objects": objects}).triangle_count + cap)
+    doc = {"width": 16, "height": 12, "objects": objects, "lights": [{"type": "point", "position": [1, 2, 3]}]}
+    if first:  # "objects" before the other keys
+        doc = {"objects": doc.pop("objects"), **doc}
+    text = json.dumps(doc, separators=separators, indent=None if separators else 1) + " " * FAST_JSON_BYTES
+    assert (load_both(text, limits) is None) == (cap == -1)
+
+
+@pytest.mark.parametrize("at", [0, 5])
+@pytest.mark.parametrize("kind, part, name, value, message", [
+    ("cube", "primitive", "size", 0, r"primitive\.size: must be > 0, got 0"),
+    ("pyramid", "primitive", "base", -2.5, r"primitive\.base: must be > 0"),
+    ("sphere", "primitive", "radius", 0.0, r"primitive\.radius: must be > 0"),
+    ("sphere", "primitive", "segments", 8.0, r"primitive\.segments: expected an integer, got 8\.0"),
+    ("sphere", "primitive", "segments", 2, r"primitive\.segments: must be 3 \.\. 4096, got 2"),
+    ("sphere", "primitive", "rings", 4097, r"primitive\.rings: must be 2 \.\. 4096, got 4097"),
+    ("cube", "primitive", "height", 1, r"primitive\.height: unknown field"),  # a pyramid's
+    ("plane", "transform", "scale", 0, r"transform\.scale: must not be zero"),
+    ("cube", "transform", "scale", [1, -0.0, 1], r"transform\.scale: must not be zero"),
+    ("cube", "transform", "scale", 1e-110, r"transform: the model matrix is singular"),
+    ("sphere", "transform", "scale", [1e-200, 1e-200, 1], r"transform: the model matrix is singular"),
+    ("cube", "material", "color", [0.5, -0.25, 0], r"material\.color\[1\]: must be >= 0"),
+    ("pyramid", "material", "ka", -1, r"material\.ka: must be >= 0"),
+    ("plane", "material", "ns", -0.5, r"material\.ns: must be >= 0"),
+])
+def test_one_broken_object_in_a_list_of_primitives_is_named_as_the_reader_names_it(at, kind, part, name, value, message):
+    from zraster.scene import FAST_JSON_BYTES, PrimitiveList, parse_scene_json
+    objects = [{"primitive": {"type": t}, "transform": {"translate": [i, 0, 0]}}
+               for i, t in enumerate(["cube", "sphere", "pyramid", "plane"] * 2)]
+    objects[at]["primitive"]["type"] = kind
+    objects[at].setdefault(part, {})[name] = value
+    text = json.dumps({"objects": objects}) + " " * FAST_JSON_BYTES
+    assert isinstance(parse_scene_json(text)["objects"], PrimitiveList)  # the core read it
+    assert load_both(text) is None  # the same error either way
+    with pytest.raises(zraster.SceneError, match=rf"^objects\[{at}\]\.{message}"):
+        zraster.load(text)
+
+
+def test_the_core_reads_a_list_of_primitives_and_leaves_any_other_list_to_json():
+    from zraster.scene import FAST_JSON_BYTES, PrimitiveList, _primitive_list, parse_scene_json
+    objects = [{"primitive": {"type": "cube", "size": 0.5}, "transform": {"translate": [i, 0, -i]},
+                "material": {"color": [0.1, 0.5, 1]}} for i in range(2000)]
+    text = json.dumps({"width": 64, "height": 48, "objects": objects})
+    assert len(text) > FAST_JSON_BYTES  # the fast path runs
+    assert isinstance(parse_scene_json(text.encode())["objects"], PrimitiveList)
+    scene = load_both(text)
+    assert scene.objects[7].matrix[0, 3] == 7.0 and scene.objects[7].material.color == (0.1, 0.5, 1.0)
+    assert all(o.positions is scene.objects[0].positions for o in scene.objects)  # one mesh for all
+    cube = '{"primitive": {"type": "cube", "size": 0.5}'
+    for other in (cube + ', "primitive": {"type": "cube"}}',  # a key twice
+                  cube.replace('"type"', '"typ\\u0065"') + "}",  # an escape
+                  cube + ', "transform": {"matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}}',
+                  cube + ', "transform": {"translate": [1, 2, 1e400]}}',  # a number only Python's float reads
+                  cube + ', "transform": {"translate": [9223372036854775808, 0, 0]}}',
+                  cube + ', "material": {"shine": 3}}',  # an unknown field
+                  '{"primitive": {"type": "Cube"}}',
+                  '{"mesh": {"positions": [[0, 0, 0]], "triangles": [[0, 0, 0]]}}'):
+        spoiled = text.replace(text[text.index("{", 50):text.index("}}", 50) + 2], other, 1)
+        assert spoiled != text
+        assert _primitive_list(spoiled.encode()) is None, other
+        load_both(spoiled)
+    nested = json.dumps({"camera": {"objects": objects[:1]}, "objects": []}) + " " * FAST_JSON_BYTES
+    assert parse_scene_json(nested.encode())["camera"]["objects"] == objects[:1]  # only the top level's list
+    twice = text[:-1] + ', "objects": []}'
+    assert _primitive_list(twice.encode()) is None
+    with pytest.raises(zraster.SceneError, match="duplicate key 'objects'"):
+        zraster.load(twice)
+
+
+def test_each_field_of_a_primitive_read_by_the_core_has_its_bit():
+    from zraster.scene import _LISTED_BIT, FAST_JSON_BYTES, _primitive_list
+    values = {"size": 1, "radius": 2.5, "segments": 8, "rings": 4, "base": 3, "height": 4.5, "translate": [1, 2, 3],
+              "rotate_deg": [4, 5, 6.5], "scale": 7, "color": [0.25, 0.5, 0.75], "ka": 1, "kd": 2, "ks": 3, "ns": 4.5}
+    parts = {"translate": "transform", "rotate_deg": "transform", "scale": "transform", "color": "material",
+             "ka": "material", "kd": "material", "ks": "material", "ns": "material"}
+    objects = [{"primitive": {"type": "sphere", **({name: value} if name not in parts else {})},
+                **({parts[name]: {name: value}} if name in parts else {})} for name, value in values.items()]
+    text = json.dumps({"objects": objects}).encode() + b" " * FAST_JSON_BYTES
+    records = _primitive_list(text)[2].records
+    for r, (name, value) in zip(records, values.items()):
+        assert r["given"] == _LISTED_BIT[name], name
+        assert r["integers"] == (_LISTED_BIT[name] if all(type(v) is int for v in np.atleast_1d(value).tolist()) else 0)
+        assert np.array_equal(r[name], np.broadcast_to(np.asarray(value, float), r[name].shape)), name
+        assert r["type"] == _core.lib.ZR_SPHERE
+
+
 # ---- a cold start -----------------------------------------------------------
 
 def test_import_needs_no_c_parser_no_package_metadata_no_dataclasses_and_no_threading():

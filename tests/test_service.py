@@ -48,6 +48,15 @@ def test_render_png_decodes_to_the_same_pixels_as_render(client):
     np.testing.assert_array_equal(zraster.decode(r.content, "png"), zraster.render(doc))
 
 
+def test_a_body_of_many_primitives_renders_as_its_document_does(client):
+    body = many_cubes(300)
+    r = post_json(client, "/render", body)
+    assert r.status_code == 200, r.text
+    image = zraster.decode(r.content, "png")
+    np.testing.assert_array_equal(image, zraster.render(json.loads(body)))
+    assert len(np.unique(image.reshape(-1, 3), axis=0)) > 20  # many cubes, each its own color
+
+
 def test_render_statistics_headers(client):
     r = client.post("/render", json=lit_spheres(40, 30))
     stats = json.loads(r.headers["x-zraster-stats"])
@@ -84,8 +93,22 @@ def test_health_and_version(client):
                                              "zlib": zlib.ZLIB_RUNTIME_VERSION}
 
 
+def many_cubes(n: int, spoil: dict | None = None) -> bytes:
+    """A body of n cubes, big enough for the core to read the list (one object spoiled)."""
+    objects = [{"primitive": {"type": "cube", "size": 0.1}, "transform": {"translate": [i / n - 0.5, i % 7 / 10, 0]},
+                "material": {"color": [i / n, 0.5, 1 - i / n]}} for i in range(n)]
+    if spoil:
+        objects[n // 3].update(spoil)
+    return json.dumps({"width": 32, "height": 24, "ambient": 0.3, "objects": objects,
+                       "lights": [{"type": "directional", "direction": [-1, -2, -3]}]}).encode().ljust(1 << 16)
+
+
 ERRORS = [
     # (path, body bytes, status, error, message fragment, field)
+    ("/render", many_cubes(300, {"material": {"color": [0.5, -1, 0]}}), 422, "invalid_scene",
+     "objects[100].material.color[1]: must be >= 0, got -1", "objects[100].material.color[1]"),
+    ("/render", many_cubes(420), 413, "too_large", "objects[416].primitive: the scene exceeds the limit of 5000 triangles",
+     "objects[416].primitive"),
     ("/render", b'{"width": 0}', 422, "invalid_scene", "width: must be 1 .. 32768", "width"),
     ("/render", json.dumps({"objects": [{"mesh": {"positions": [[0, 0, 0]] * 30, "triangles": [[0, 1, 40]]}}]}).encode(),
      422, "invalid_scene", "objects[0].mesh.triangles[0]: index 40 out of range (30 positions)", "objects[0].mesh.triangles[0]"),

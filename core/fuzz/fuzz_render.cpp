@@ -1,5 +1,5 @@
-// libFuzzer target: any bytes are scanned as JSON text (rows and base64 strings) and
-// decoded as base64, then become a small scene, a primitive and a batch of colors. The core must answer each
+// libFuzzer target: any bytes are scanned as JSON text (rows, base64 strings and a list
+// of primitives) and decoded as base64, then become a small scene, a primitive and a batch of colors. The core must answer each
 // with a status: never a crash, a hang or undefined behaviour (the fuzz build runs
 // under ASan and UBSan).
 #include "zraster.h"
@@ -132,6 +132,35 @@ void scan_json(const uint8_t *data, size_t size) {
     if ((status != ZR_OK && status != ZR_INVALID) || written > size / 4 * 3) __builtin_trap();
 }
 
+// A list of primitives read is a bracketed part of the text, each object a known type
+// with only the 14 fields, integer bits among the given ones; with less room, none is read.
+void read_primitives(const uint8_t *data, size_t size) {
+    const char *text = reinterpret_cast<const char *>(data);
+    std::vector<zr_json_primitive> objects(size / 30 + 1);
+    zr_json_span list{7, 7};
+    uint64_t n = 0;
+    if (zr_json_read_primitives(text, size, &list, objects.data(), objects.size(), &n, nullptr) != ZR_OK)
+        __builtin_trap();
+    if (list.begin == list.end) {
+        if (n != 0 || list.begin != 0) __builtin_trap();
+        return;
+    }
+    if (list.end > size || list.end - list.begin < 2 || text[list.begin] != '[' || text[list.end - 1] != ']' ||
+        n > objects.size())
+        __builtin_trap();
+    for (uint64_t i = 0; i < n; ++i) {
+        const zr_json_primitive &o = objects[i];
+        if (o.type < ZR_CUBE || o.type > ZR_PLANE || o.given >> 14 || (o.integers & ~o.given)) __builtin_trap();
+    }
+    if (n > 0) {
+        zr_json_span again;
+        uint64_t fewer = 9;
+        if (zr_json_read_primitives(text, size, &again, objects.data(), n - 1, &fewer, nullptr) != ZR_OK ||
+            fewer != 0 || again.end != 0)
+            __builtin_trap();
+    }
+}
+
 // on_rows must see every row once, top to bottom.
 struct RowsSeen {
     int32_t next = 0;
@@ -148,6 +177,7 @@ int32_t see_rows(void *user, int32_t begin, int32_t end) {
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     scan_json(data, size);
+    read_primitives(data, size);
     Input in{data, size};
     zr_scene s;
     std::memset(&s, 0, sizeof s);

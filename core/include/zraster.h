@@ -282,6 +282,34 @@ int32_t zr_base64_decode_spans(const char *text, uint64_t length, const zr_json_
                                uint8_t *out, uint64_t capacity, const uint64_t *offsets,
                                uint64_t *written, int32_t threads, zr_error *err);
 
+/* A scene of many small objects: the value of the top-level "objects" key read straight
+ * into numbers, when every object in the list is a primitive in plain JSON,
+ *   {"primitive": {"type": NAME, NUMBERS}, "transform": {"translate": [x, y, z],
+ *    "rotate_deg": [x, y, z], "scale": s or [x, y, z]}, "material": {"color": [r, g, b],
+ *    "ka": n, "kd": n, "ks": n, "ns": n}},
+ * each part but the primitive optional, NAME "cube", "sphere", "pyramid" or "plane",
+ * NUMBERS any of "size", "radius", "segments", "rings", "base", "height", no key twice,
+ * no escape in a string, and every number an integer literal within int64 or a finite
+ * double (as zr_json_find_rows). One object is one zr_json_primitive: its numbers are
+ * those Python's json gives (float of an integer); whether each is within its field's
+ * range, and whether a field belongs to the type, is the binding's to check. */
+typedef struct zr_json_primitive {
+    int32_t type;      /* zr_primitive */
+    uint32_t given;    /* bit k: the text has the k-th field below, size = bit 0 .. ns = bit 13 */
+    uint32_t integers; /* bit k: each number of field k is an integer literal */
+    double size, radius, segments, rings, base, height;
+    double translate[3], rotate_deg[3], scale[3]; /* a scale of one number: all three */
+    double color[3], ka, kd, ks, ns;             /* 0 where not given */
+} zr_json_primitive;
+
+/* The list is text[list->begin, list->end), brackets included, and its *n_objects
+ * objects are written to objects, in order. Any other text (no "objects" key at the
+ * top, a mesh or a matrix among the objects, a list of more than max_objects) gives
+ * *n_objects = 0 and list->begin = list->end = 0: the binding reads it itself. */
+int32_t zr_json_read_primitives(const char *text, uint64_t length, zr_json_span *list,
+                                zr_json_primitive *objects, uint64_t max_objects, uint64_t *n_objects,
+                                zr_error *err);
+
 /* The built-in primitives, in object space, counter-clockwise from outside. */
 typedef enum zr_primitive {
     ZR_CUBE = 0,    /* p[0] = edge length, centered on the origin */
@@ -319,8 +347,9 @@ int32_t zr_convert(int32_t src, int32_t dst, const double *in, uint64_t n,
 const char *zr_version(void);
 
 /* sizeof of the public structs, in this order: zr_error, zr_camera, zr_light,
- * zr_material, zr_object, zr_scene, zr_stats, zr_target, zr_json_rows, zr_json_span; 0 past the end. Lets a binding
- * that reads this header check that it agrees with the compiled library. */
+ * zr_material, zr_object, zr_scene, zr_stats, zr_target, zr_json_rows, zr_json_span,
+ * zr_json_primitive; 0 past the end. Lets a binding that reads this header check that
+ * it agrees with the compiled library. */
 uint64_t zr_struct_size(int32_t index);
 
 /* ZR_CDEF_END */

@@ -445,6 +445,7 @@ extern "C" uint64_t zr_struct_size(int32_t index) {
         case 7: return sizeof(zr_target);
         case 8: return sizeof(zr_json_rows);
         case 9: return sizeof(zr_json_span);
+        case 10: return sizeof(zr_json_primitive);
         default: return 0;
     }
 }

@@ -12,6 +12,7 @@
 #include <charconv>
 #include <cstring>
 #include <string>
+#include <string_view>
 #include <unordered_map>
 #include <utility>
 #include <vector>
@@ -44,12 +45,48 @@ const char *skip_digits(const char *p, const char *end) {
     return p;
 }
 
+// The end of the JSON number at p, -?(0|[1-9][0-9]*)(\.[0-9]+)?([eE][+-]?[0-9]+)?, or
+// nullptr when none starts there; integer: it has no fraction and no exponent. Inlined:
+// called, it made the rows' parse ~3% slower.
+[[gnu::always_inline]] inline const char *number_end(const char *p, const char *end, bool &integer) {
+    const char *q = p;
+    if (q < end && *q == '-') ++q;
+    if (q == end || !is_digit(*q)) return nullptr;
+    if (*q == '0') ++q;
+    else q = skip_digits(q, end);
+    integer = true;
+    if (q < end && *q == '.') {
+        integer = false;
+        if (++q == end || !is_digit(*q)) return nullptr;
+        q = skip_digits(q, end);
+    }
+    if (q < end && (*q == 'e' || *q == 'E')) {
+        integer = false;
+        if (++q < end && (*q == '+' || *q == '-')) ++q;
+        if (q == end || !is_digit(*q)) return nullptr;
+        while (q < end && is_digit(*q)) ++q;
+    }
+    return q;
+}
+
+// A position in JSON text, taking the character expected next after any whitespace.
+struct TextCursor {
+    const char *p_, *end_;
+
+    bool take(char c) {
+        p_ = skip_space(p_, end_);
+        if (p_ == end_ || *p_ != c) return false;
+        ++p_;
+        return true;
+    }
+};
+
 // One array's rows into the value slots; false (nothing kept) when it is not exactly
 // [[n, n, n], ...] of numbers that Python's json gives as int64 or double.
-class RowsParser {
+class RowsParser : TextCursor {
   public:
     RowsParser(const char *text, const char *end, uint64_t *slot, uint64_t capacity)
-        : p_(text), end_(end), slot_(slot), capacity_(capacity) {}
+        : TextCursor{text, end}, slot_(slot), capacity_(capacity) {}
 
     bool parse(uint64_t &rows, bool &integers) {
         if (!take('[')) return false;
@@ -67,33 +104,12 @@ class RowsParser {
     const char *position() const { return p_; }
 
   private:
-    bool take(char c) {
-        p_ = skip_space(p_, end_);
-        if (p_ == end_ || *p_ != c) return false;
-        ++p_;
-        return true;
-    }
-
-    // -?(0|[1-9][0-9]*)(\.[0-9]+)?([eE][+-]?[0-9]+)?
     bool number() {
         p_ = skip_space(p_, end_);
-        const char *start = p_, *q = p_;
-        if (q < end_ && *q == '-') ++q;
-        if (q == end_ || !is_digit(*q)) return false;
-        if (*q == '0') ++q;
-        else q = skip_digits(q, end_);
+        const char *start = p_;
         bool integer = true;
-        if (q < end_ && *q == '.') {
-            integer = false;
-            if (++q == end_ || !is_digit(*q)) return false;
-            q = skip_digits(q, end_);
-        }
-        if (q < end_ && (*q == 'e' || *q == 'E')) {
-            integer = false;
-            if (++q < end_ && (*q == '+' || *q == '-')) ++q;
-            if (q == end_ || !is_digit(*q)) return false;
-            while (q < end_ && is_digit(*q)) ++q;
-        }
+        const char *q = number_end(p_, end_, integer);
+        if (!q) return false;
         if (count_ == capacity_) return false;
         p_ = q;
         if (integer) {
@@ -132,7 +148,6 @@ class RowsParser {
         }
     }
 
-    const char *p_, *end_;
     uint64_t *slot_, capacity_, count_ = 0;
     bool integers_ = true;
 };
@@ -533,5 +548,233 @@ extern "C" int32_t zr_base64_decode_spans(const char *text, uint64_t length, con
         const std::vector<uint8_t> ok = zr::decode_pieces(pieces, zr::worker_count(threads));
         for (size_t k = 0; k < pieces.size(); ++k)
             if (!ok[k]) written[piece_span[k]] = UINT64_MAX;
+    });
+}
+
+namespace zr {
+
+namespace {
+
+// A scene's "objects" list of primitives, read by zr_json_read_primitives: recursive
+// descent over exactly the grammar its header comment gives, false at anything else.
+class PrimitiveListReader : TextCursor {
+  public:
+    PrimitiveListReader(const char *text, const char *end) : TextCursor{text, end} {}
+
+    // The top-level object, up to its "objects" list (read into out) and past the rest of
+    // its members, skipped: json checks them, and they hold no second "objects".
+    bool read(zr_json_span &list, zr_json_primitive *out, uint64_t capacity, uint64_t &n) {
+        const char *text = p_;
+        bool found = false;
+        if (!take('{')) return false;
+        if (take('}')) return false;
+        do {
+            std::string_view name;
+            if (!key(name)) return false;
+            if (name != "objects") {
+                if (!skip_value()) return false;
+                continue;
+            }
+            if (found) return false;
+            found = true;
+            p_ = skip_space(p_, end_);
+            list.begin = uint64_t(p_ - text);
+            if (!objects(out, capacity, n)) return false;
+            list.end = uint64_t(p_ - text);
+        } while (take(','));
+        return found && take('}');
+    }
+
+  private:
+    // Fields of zr_json_primitive in the order of its `given` bits.
+    enum Field { kSize, kRadius, kSegments, kRings, kBase, kHeight, kTranslate, kRotate, kScale, kColor,
+                 kKa, kKd, kKs, kNs };
+
+    bool objects(zr_json_primitive *out, uint64_t capacity, uint64_t &n) {
+        n = 0;
+        if (!take('[')) return false;
+        if (take(']')) return true;
+        do {
+            if (n == capacity) return false;
+            out[n] = zr_json_primitive{};
+            if (!object(out[n++])) return false;
+        } while (take(','));
+        return take(']');
+    }
+
+    bool object(zr_json_primitive &o) {
+        bool primitive = false, transform = false, material = false;
+        auto part = [&](bool &seen, auto &&read) {
+            if (seen) return false;
+            seen = true;
+            return read();
+        };
+        return members([&](std::string_view name) {
+            if (name == "primitive") return part(primitive, [&] { return primitive_part(o); });
+            if (name == "transform") return part(transform, [&] { return transform_part(o); });
+            if (name == "material") return part(material, [&] { return material_part(o); });
+            return false;
+        }) && primitive;
+    }
+
+    bool primitive_part(zr_json_primitive &o) {
+        bool typed = false;
+        return members([&](std::string_view name) {
+            if (name == "type") {
+                std::string_view type;
+                if (typed || !string(type)) return false;
+                typed = true;
+                o.type = type == "cube" ? ZR_CUBE : type == "sphere" ? ZR_SPHERE : type == "pyramid" ? ZR_PYRAMID
+                         : type == "plane" ? ZR_PLANE : -1;
+                return o.type >= 0;
+            }
+            if (name == "size") return field(o, kSize, &o.size, 1);
+            if (name == "radius") return field(o, kRadius, &o.radius, 1);
+            if (name == "segments") return field(o, kSegments, &o.segments, 1);
+            if (name == "rings") return field(o, kRings, &o.rings, 1);
+            if (name == "base") return field(o, kBase, &o.base, 1);
+            if (name == "height") return field(o, kHeight, &o.height, 1);
+            return false;
+        }) && typed;
+    }
+
+    bool transform_part(zr_json_primitive &o) {
+        return members([&](std::string_view name) {
+            if (name == "translate") return field(o, kTranslate, o.translate, 3);
+            if (name == "rotate_deg") return field(o, kRotate, o.rotate_deg, 3);
+            if (name == "scale") {
+                p_ = skip_space(p_, end_);
+                if (p_ < end_ && *p_ == '[') return field(o, kScale, o.scale, 3);
+                if (!field(o, kScale, o.scale, 1)) return false;
+                o.scale[1] = o.scale[2] = o.scale[0];
+                return true;
+            }
+            return false;
+        });
+    }
+
+    bool material_part(zr_json_primitive &o) {
+        return members([&](std::string_view name) {
+            if (name == "color") return field(o, kColor, o.color, 3);
+            if (name == "ka") return field(o, kKa, &o.ka, 1);
+            if (name == "kd") return field(o, kKd, &o.kd, 1);
+            if (name == "ks") return field(o, kKs, &o.ks, 1);
+            if (name == "ns") return field(o, kNs, &o.ns, 1);
+            return false;
+        });
+    }
+
+    // A field of one number, or of three in brackets, given once.
+    bool field(zr_json_primitive &o, Field k, double *v, int count) {
+        const uint32_t bit = 1u << k;
+        if (o.given & bit) return false;
+        o.given |= bit;
+        bool integers = true;
+        if (count == 1) {
+            if (!number(v[0], integers)) return false;
+        } else {
+            if (!take('[')) return false;
+            for (int i = 0; i < count; ++i)
+                if ((i > 0 && !take(',')) || !number(v[i], integers)) return false;
+            if (!take(']')) return false;
+        }
+        if (integers) o.integers |= bit;
+        return true;
+    }
+
+    // An object's members, each name given to member, which reads its value; {} has none.
+    template <class Member>
+    bool members(Member &&member) {
+        if (!take('{')) return false;
+        if (take('}')) return true;
+        do {
+            std::string_view name;
+            if (!key(name) || !member(name)) return false;
+        } while (take(','));
+        return take('}');
+    }
+
+    // A number as Python's json gives it, made a double; integers becomes false for a
+    // fraction or an exponent.
+    bool number(double &v, bool &integers) {
+        p_ = skip_space(p_, end_);
+        bool integer = true;
+        const char *q = number_end(p_, end_, integer);
+        if (!q) return false;
+        if (integer) {
+            int64_t i;
+            const auto r = std::from_chars(p_, q, i);
+            if (r.ec != std::errc() || r.ptr != q) return false;  // beyond int64: Python's own
+            v = double(i);  // rounded to nearest even, as Python's float(int)
+        } else {
+            integers = false;
+            const auto r = std::from_chars(p_, q, v);
+            if (r.ec != std::errc() || r.ptr != q) return false;  // overflow or underflow: Python's float
+        }
+        p_ = q;
+        return true;
+    }
+
+    // A string with no escape in it (no backslash): its characters.
+    bool string(std::string_view &s) {
+        if (!take('"')) return false;
+        const char *close = static_cast<const char *>(std::memchr(p_, '"', size_t(end_ - p_)));
+        if (!close || std::memchr(p_, '\\', size_t(close - p_))) return false;
+        s = std::string_view(p_, size_t(close - p_));
+        p_ = close + 1;
+        return true;
+    }
+
+    bool key(std::string_view &name) { return string(name) && take(':'); }
+
+    // Past a value of the top-level object other than "objects": a string, a scalar, or
+    // brackets matched outside strings.
+    bool skip_value() {
+        p_ = skip_space(p_, end_);
+        if (p_ == end_) return false;
+        if (*p_ == '"') {
+            const char *close = closing_quote(p_, end_);
+            if (!close) return false;
+            p_ = close + 1;
+            return true;
+        }
+        if (*p_ != '[' && *p_ != '{') {
+            while (p_ < end_ && *p_ != ',' && *p_ != '}' && *p_ != ']' && !is_space(*p_)) ++p_;
+            return true;
+        }
+        for (uint64_t depth = 0; p_ < end_;) {
+            const char c = *p_;
+            if (c == '"') {
+                const char *close = closing_quote(p_, end_);
+                if (!close) return false;
+                p_ = close + 1;
+                continue;
+            }
+            ++p_;
+            if (c == '[' || c == '{') ++depth;
+            else if ((c == ']' || c == '}') && --depth == 0) return true;
+        }
+        return false;
+    }
+
+};
+
+}  // namespace
+
+}  // namespace zr
+
+extern "C" int32_t zr_json_read_primitives(const char *text, uint64_t length, zr_json_span *list,
+                                           zr_json_primitive *objects, uint64_t max_objects, uint64_t *n_objects,
+                                           zr_error *err) {
+    return zr::guarded(err, [&] {
+        if (!list || !n_objects || (length && !text) || (max_objects && !objects))
+            throw zr::Invalid("text, list, objects, n_objects: NULL");
+        zr_json_span found{0, 0};
+        uint64_t n = 0;
+        if (zr::PrimitiveListReader(text, text + length).read(found, objects, max_objects, n)) {
+            *list = found, *n_objects = n;
+        } else {
+            *list = {0, 0}, *n_objects = 0;
+        }
     });
 }

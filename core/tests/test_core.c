@@ -50,9 +50,9 @@ static zr_scene quad_scene(zr_object *object, int width, int height) {
 static void test_struct_sizes(void) {
     const size_t sizes[] = {sizeof(zr_error), sizeof(zr_camera), sizeof(zr_light), sizeof(zr_material),
                             sizeof(zr_object), sizeof(zr_scene), sizeof(zr_stats), sizeof(zr_target),
-                            sizeof(zr_json_rows), sizeof(zr_json_span)};
-    for (int i = 0; i < 10; ++i) CHECK(zr_struct_size(i) == sizes[i]);
-    CHECK(zr_struct_size(10) == 0);
+                            sizeof(zr_json_rows), sizeof(zr_json_span), sizeof(zr_json_primitive)};
+    for (int i = 0; i < 11; ++i) CHECK(zr_struct_size(i) == sizes[i]);
+    CHECK(zr_struct_size(11) == 0);
     CHECK(strlen(zr_version()) >= 5);
 }
 
@@ -315,6 +315,44 @@ static void test_base64_strings_are_found(void) {
     CHECK(zr_json_find_base64(text, strlen(text), 3, spans, 4, NULL, &err) == ZR_INVALID);
 }
 
+/* The top-level "objects" list of primitives is read whole, numbers as Python's json
+ * gives them; a list with anything else in it is not read at all. */
+static void test_a_list_of_primitives_is_read(void) {
+    const char *text = "{\"camera\": {\"objects\": [1]}, \"objects\" : [{\"primitive\": {\"size\": 2, \"type\": \"cube\"}},"
+                       " {\"material\": {\"ka\": 0.5, \"color\": [1, 0, 1e-3]}, \"primitive\": {\"type\": \"sphere\","
+                       " \"segments\": 9}, \"transform\": {\"scale\": -2, \"rotate_deg\": [0, 90.5, 0]}}], \"width\": 8}";
+    const char *list = strstr(text, "[{");
+    zr_json_primitive o[3];
+    zr_json_span span;
+    uint64_t n = 0;
+    zr_error err;
+    CHECK(zr_json_read_primitives(text, strlen(text), &span, o, 3, &n, &err) == ZR_OK && n == 2);
+    CHECK(span.begin == (uint64_t)(list - text) && text[span.end - 1] == ']' && text[span.end] == ',');
+    CHECK(o[0].type == ZR_CUBE && o[0].given == 1 && o[0].integers == 1 && o[0].size == 2);
+    CHECK(o[1].type == ZR_SPHERE && o[1].given == (1u << 2 | 1u << 7 | 1u << 8 | 1u << 9 | 1u << 10));
+    CHECK(o[1].integers == (1u << 2 | 1u << 8) && o[1].segments == 9);
+    CHECK(o[1].scale[0] == -2 && o[1].scale[2] == -2 && o[1].rotate_deg[1] == 90.5 && o[1].color[2] == 1e-3);
+    CHECK(o[1].ka == 0.5 && o[1].kd == 0 && o[1].size == 0);
+    CHECK(zr_json_read_primitives(text, strlen(text), &span, o, 1, &n, &err) == ZR_OK && n == 0 && span.end == 0);
+    const char *others[] = {
+        "{\"objects\": [{\"primitive\": {\"type\": \"cube\", \"type\": \"cube\"}}]}",
+        "{\"objects\": [{\"primitive\": {\"type\": \"cub\\u0065\"}}]}",
+        "{\"objects\": [{\"primitive\": {\"type\": \"cube\"}, \"transform\": {\"matrix\": []}}]}",
+        "{\"objects\": [{\"primitive\": {\"type\": \"cube\", \"size\": 1e400}}]}",
+        "{\"objects\": [{\"primitive\": {\"type\": \"cube\", \"size\": 9223372036854775808}}]}",
+        "{\"objects\": [{\"mesh\": {}}]}",
+        "{\"objects\": [{\"transform\": {}}]}",
+        "{\"objects\": [], \"objects\": []}",
+        "[{\"objects\": []}]",
+    };
+    for (size_t i = 0; i < sizeof others / sizeof *others; ++i) {
+        n = 1;
+        CHECK(zr_json_read_primitives(others[i], strlen(others[i]), &span, o, 3, &n, &err) == ZR_OK);
+        CHECK(n == 0 && span.begin == 0 && span.end == 0);
+    }
+    CHECK(zr_json_read_primitives(text, strlen(text), NULL, o, 3, &n, &err) == ZR_INVALID);
+}
+
 /* Standard base64 of n bytes, for the decoder's round trips. */
 static size_t encode_base64(const uint8_t *in, size_t n, char *out) {
     static const char *alphabet = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
@@ -493,6 +531,7 @@ int main(void) {
     test_simd_paths_agree();
     test_rows_are_given_in_order();
     test_base64_strings_are_found();
+    test_a_list_of_primitives_is_read();
     test_base64_spans_are_decoded();
     test_rows_are_found_alike_by_any_workers();
     test_repeated_rows_have_the_first_ones_slots();

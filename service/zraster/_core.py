@@ -19,7 +19,7 @@ import os
 from ._ffi import ffi
 
 _STRUCTS = ("zr_error", "zr_camera", "zr_light", "zr_material", "zr_object", "zr_scene", "zr_stats",
-            "zr_target", "zr_json_rows", "zr_json_span")
+            "zr_target", "zr_json_rows", "zr_json_span", "zr_json_primitive")
 
 
 def _load():
@@ -49,6 +49,16 @@ class CoreError(RuntimeError):
 
 class RenderCancelled(RuntimeError):
     """A render, or the reading of its scene, stopped because its Cancel was set."""
+
+
+def record(struct: str, fields: tuple):
+    """The C struct as a numpy record dtype at cffi's own offsets, so an array of structs is
+    filled or read one field for all at a time. fields: (name, numpy format, its path in
+    the struct) for each field the record names."""
+    import numpy as np  # here: the binding itself needs no numpy
+
+    return np.dtype({"names": [name for name, _, _ in fields], "formats": [kind for _, kind, _ in fields],
+                     "offsets": [ffi.offsetof(struct, *path) for _, _, path in fields], "itemsize": ffi.sizeof(struct)})
 
 
 def check(status: int, err) -> None:

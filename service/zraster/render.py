@@ -100,22 +100,13 @@ def _give_back(workspace) -> None:
 atexit.register(_idle.clear)
 
 
-def _object_record() -> np.dtype:
-    """zr_object as a numpy record at cffi's offsets, so a scene's objects are filled one
-    field for all at a time: 30k objects in ~30 ms, against ~75 a struct at a time."""
-    ffi = _core.ffi
-    fields = (("positions", np.uintp, ("positions",)), ("normals", np.uintp, ("normals",)),
-              ("triangles", np.uintp, ("triangles",)), ("n_positions", np.uint64, ("n_positions",)),
-              ("n_triangles", np.uint64, ("n_triangles",)), ("matrix", (np.float64, (4, 4)), ("matrix",)),
-              ("color", (np.float64, (3,)), ("material", "color")), ("ka", np.float64, ("material", "ka")),
-              ("kd", np.float64, ("material", "kd")), ("ks", np.float64, ("material", "ks")),
-              ("ns", np.float64, ("material", "ns")), ("convex", np.int32, ("convex",)))
-    return np.dtype({"names": [name for name, _, _ in fields], "formats": [kind for _, kind, _ in fields],
-                     "offsets": [ffi.offsetof("zr_object", *path) for _, _, path in fields],
-                     "itemsize": ffi.sizeof("zr_object")})
-
-
-_OBJECT_RECORD = _object_record()
+# zr_object as a numpy record: a scene's 30k objects are filled in ~30 ms, against ~75 a struct at a time.
+_OBJECT_RECORD = _core.record("zr_object", (
+    ("positions", np.uintp, ("positions",)), ("normals", np.uintp, ("normals",)), ("triangles", np.uintp, ("triangles",)),
+    ("n_positions", np.uint64, ("n_positions",)), ("n_triangles", np.uint64, ("n_triangles",)),
+    ("matrix", (np.float64, (4, 4)), ("matrix",)), ("color", (np.float64, (3,)), ("material", "color")),
+    ("ka", np.float64, ("material", "ka")), ("kd", np.float64, ("material", "kd")), ("ks", np.float64, ("material", "ks")),
+    ("ns", np.float64, ("material", "ns")), ("convex", np.int32, ("convex",))))
 
 
 def _fill_objects(objects, scene_objects: tuple, keep: list) -> None:

@@ -279,27 +279,63 @@ def _base64_spans(text: bytes):
     return found, count[0]
 
 
+class PrimitiveList:
+    """A scene's "objects" list as the core read it, every object a primitive: one
+    zr_json_primitive record each, and the list's text, for the reader's own path."""
+
+    __slots__ = ("text", "records")
+
+    def __init__(self, text: memoryview, records: np.ndarray):
+        self.text, self.records = text, records
+
+
+# zr_json_primitive's numbers, in the order of its `given` bits.
+_LISTED_FIELDS = ("size", "radius", "segments", "rings", "base", "height", "translate", "rotate_deg", "scale",
+                  "color", "ka", "kd", "ks", "ns")
+_LISTED_BIT = {name: 1 << k for k, name in enumerate(_LISTED_FIELDS)}
+_PRIMITIVE_BITS = sum(_LISTED_BIT[name] for name in _LISTED_FIELDS[:6])  # those of the primitive's own numbers
+_PRIMITIVE_RECORD = _core.record("zr_json_primitive", (
+    ("type", np.int32, ("type",)), ("given", np.uint32, ("given",)), ("integers", np.uint32, ("integers",)),
+    *((name, (np.float64, (3,)) if name in ("translate", "rotate_deg", "scale", "color") else np.float64, (name,))
+      for name in _LISTED_FIELDS)))
+
+
+def _primitive_list(text: bytes) -> tuple[int, int, PrimitiveList] | None:
+    """(begin, end, list) of the scene's "objects" list when it is all primitives in plain JSON."""
+    capacity = text.count(b'"primitive"')  # each object read has the key once, as it is here
+    if not capacity:
+        return None
+    ffi, lib = _core.ffi, _core.lib
+    records = np.empty(capacity, dtype=_PRIMITIVE_RECORD)
+    span, count, err = ffi.new("zr_json_span *"), ffi.new("uint64_t *"), ffi.new("zr_error *")
+    _core.check(lib.zr_json_read_primitives(ffi.from_buffer(text), len(text), span,
+                                            ffi.cast("zr_json_primitive *", ffi.from_buffer(records, require_writable=True)),
+                                            capacity, count, err), err)
+    if span.end == span.begin:
+        return None
+    return span.begin, span.end, PrimitiveList(memoryview(text)[span.begin:span.end], records[:count[0]])
+
+
 def parse_scene_json(text: str | bytes) -> Any:
-    """parse_json, with the big number arrays and base64 strings read by the core: the
-    same document, the same errors (any text the fast path does not take whole goes to
-    parse_json)."""
+    """parse_json, with the big number arrays, the base64 strings and a list of many
+    primitives read by the core: the same document, the same errors (any text the fast
+    path does not take whole goes to parse_json)."""
     original = text
     if len(text) < FAST_JSON_BYTES:
         return parse_json(original)
     if isinstance(text, str):
         text = text.encode("utf-8", "surrogatepass")
-    rows = _number_rows(text)
-    strings = _base64_strings(text)
-    if not rows and not strings:
-        return parse_json(original)
-    # Each array becomes {"<key>": i}, each string {"<key>": -1 - i}, in the text json
-    # sees; the key cannot be guessed.
+    found = _number_rows(text) + _base64_strings(text)
+    if not found:
+        primitives = _primitive_list(text)
+        if primitives is None:
+            return parse_json(original)
+        found = [primitives]
+    # Each becomes {"<key>": i} in the text json sees; the key cannot be guessed.
     key = "\\u0000zraster-" + os.urandom(8).hex()  # JSON text: \u0000 is a NUL character
-    spans = sorted([(begin, end, b'{"%s": %d}' % (key.encode(), i)) for i, (begin, end, _) in enumerate(rows)] +
-                   [(begin, end, b'{"%s": %d}' % (key.encode(), -1 - i)) for i, (begin, end, _) in enumerate(strings)])
     pieces, at = [], 0
-    for begin, end, placeholder_text in spans:
-        pieces += [text[at:begin], placeholder_text]
+    for i, (begin, end, _) in sorted(enumerate(found), key=lambda f: f[1][0]):
+        pieces += [text[at:begin], b'{"%s": %d}' % (key.encode(), i)]
         at = end
     pieces.append(text[at:])
     import json
@@ -308,8 +344,7 @@ def parse_scene_json(text: str | bytes) -> Any:
 
     def pairs_hook(pairs):
         if len(pairs) == 1 and pairs[0][0] == placeholder:
-            i = pairs[0][1]
-            return rows[i][2] if i >= 0 else strings[-1 - i][2]
+            return found[pairs[0][1]][2]
         return _unique_keys(pairs)
 
     try:
@@ -626,7 +661,7 @@ class _Reader:
         objects = d.get("objects", [])
         if not isinstance(lights, (list, tuple)):
             raise SceneError(f"lights: expected a list, got {_kind(lights)}")
-        if not isinstance(objects, (list, tuple)):
+        if not isinstance(objects, (list, tuple, PrimitiveList)):
             raise SceneError(f"objects: expected a list, got {_kind(objects)}")
         width = self.integer(d.get("width", 512), "width", 1, MAX_SIDE)
         height = self.integer(d.get("height", 512), "height", 1, MAX_SIDE)
@@ -643,13 +678,89 @@ class _Reader:
             render=render,
         )
 
-    def objects(self, objects: list, primitives: dict) -> tuple[Object, ...]:
+    def objects(self, objects: list | PrimitiveList, primitives: dict) -> tuple[Object, ...]:
+        if isinstance(objects, PrimitiveList):
+            read = self.primitive_list(objects.records, primitives)
+            if read is not None:
+                return read
+            objects = parse_json(bytes(objects.text))  # for the message of the object at fault
         out = []
         for i, o in enumerate(objects):
             if i % 1024 == 0:  # a scene of a million small objects takes half a minute to read
                 self.check_cancel()
             out.append(self.object(o, f"objects[{i}]", primitives))
         return tuple(out)
+
+    # -- a list of primitives the core read: what object() does, for all objects at once
+    def primitive_list(self, r: np.ndarray, cache: dict) -> tuple[Object, ...] | None:
+        """The objects of zr_json_primitive records, the same as object() makes of each
+        one's JSON; None when a field is another type's, a number is outside its field's
+        range or the list passes the triangle limit (object() then says where)."""
+        self.check_cancel()
+        params = self.listed_params(r)
+        t, degrees, s = (_listed(r, name, default) for name, default in
+                         (("translate", 0.0), ("rotate_deg", 0.0), ("scale", 1.0)))
+        color = _listed(r, "color", _DEFAULT_MATERIAL.color)
+        coefficients = [_listed(r, name, getattr(_DEFAULT_MATERIAL, name)) for name in ("ka", "kd", "ks", "ns")]
+        if params is None or np.any(color < 0) or any(np.any(c < 0) for c in coefficients):
+            return None
+        sphere = np.flatnonzero(r["type"] == self.PRIMITIVES["sphere"][0])
+        radius = params[sphere, 0].tolist()
+        params[sphere, 0] = 1.0  # the unit sphere, shared by every radius: see placed_sphere
+        meshes, which, triangles = self.listed_meshes(r["type"], params, cache)
+        cap = self.limits.max_triangles
+        if cap is not None and self.triangles + triangles > cap:
+            return None
+        matrices = _listed_matrices(t, degrees, s)
+        positions = [meshes[m][0] for m in which]
+        for i, rad in zip(sphere.tolist(), radius):
+            positions[i], rows = placed_sphere(positions[i], meshes[which[i]][2], matrices[i].tolist(), rad)
+            matrices[i] = rows
+        det = _det3(matrices[:, :3, :3].transpose(1, 2, 0))  # _det3's arithmetic, one object per element
+        if not np.all((det != 0) & np.isfinite(det)):
+            return None
+        self.triangles += triangles
+        self.check_cancel()
+        return tuple(Object(p, meshes[m][1], meshes[m][2], matrix, Material(tuple(c), ka, kd, ks, ns), True)
+                     for p, m, matrix, c, ka, kd, ks, ns in
+                     zip(positions, which, matrices, color.tolist(), *(c.tolist() for c in coefficients)))
+
+    def listed_params(self, r: np.ndarray) -> np.ndarray | None:
+        """Each object's primitive numbers as primitive() takes them, or None."""
+        params, given = np.zeros((len(r), 3)), r["given"]
+        for code, fields in self.PRIMITIVES.values():
+            mine = r["type"] == code
+            if np.any(given[mine] & (_PRIMITIVE_BITS & ~sum(_LISTED_BIT[name] for name, _ in fields))):
+                return None
+            for j, (name, default) in enumerate(fields):
+                v = _listed(r, name, float(default))[mine]
+                if isinstance(default, int):  # a JSON integer, 3 (segments) or 2 .. 4096
+                    bit = _LISTED_BIT[name]
+                    if np.any((given[mine] & bit != 0) & (r["integers"][mine] & bit == 0)):
+                        return None
+                    if np.any((v < (3 if name == "segments" else 2)) | (v > 4096)):
+                        return None
+                elif not np.all(v > 0):
+                    return None
+                params[mine, j] = v
+        return params
+
+    def listed_meshes(self, types: np.ndarray, params: np.ndarray, cache: dict) -> tuple[list, list[int], int]:
+        """The distinct meshes, which one each object has, and their triangles in all."""
+        kinds = {code: (kind, len(fields)) for kind, (code, fields) in self.PRIMITIVES.items()}
+        distinct: dict = {}  # a row of (type, numbers) as bytes -> its mesh's index
+        rows = np.ascontiguousarray(np.c_[types, params])
+        which = [distinct.setdefault(row, len(distinct)) for row in rows.view(f"V{rows.itemsize * 4}").ravel().tolist()]
+        meshes, counts = [], []
+        for row in distinct:
+            code, *values = np.frombuffer(row).tolist()
+            kind, count = kinds[int(code)]
+            key = (int(code), tuple(values[:count]))
+            if key not in cache:
+                cache[key] = primitive_mesh(*key)
+            meshes.append(cache[key])
+            counts.append(primitive_triangle_count(kind, values))
+        return meshes, which, int(np.array(counts, dtype=np.int64)[which].sum())
 
     def check_size(self, width: int, height: int, samples: int) -> None:
         side = self.limits.max_side
@@ -880,6 +991,23 @@ class _Reader:
             encoding=self.choice(d.get("encoding", "linear"), f"{p}.encoding", ("linear", "srgb")),
             depth=self.choice(d.get("depth", "plane"), f"{p}.depth", ("plane", "incremental")),
         )
+
+
+def _listed(r: np.ndarray, name: str, default) -> np.ndarray:
+    """A field of zr_json_primitive records, its default where the text has none."""
+    given = r["given"] & _LISTED_BIT[name] != 0
+    return np.where(given[:, None] if r[name].ndim == 2 else given, r[name], default)
+
+
+def _listed_matrices(t: np.ndarray, degrees: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """compose_trs of each object's translate, rotate_deg and scale, as an (n, 4, 4) array."""
+    matrices = np.zeros((len(t), 4, 4))
+    for k in range(3):
+        matrices[:, k, k], matrices[:, k, 3] = s[:, k], t[:, k]
+    matrices[:, 3, 3] = 1.0
+    for i in np.flatnonzero(np.any(degrees != 0, axis=1)).tolist():  # compose_trs itself: the same bits
+        matrices[i] = compose_trs(t[i].tolist(), [math.radians(a) for a in degrees[i].tolist()], s[i].tolist())
+    return matrices
 
 
 def _mul3(a, b):

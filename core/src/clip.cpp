@@ -10,6 +10,10 @@ namespace zr {
 
 namespace {
 
+// Fresh triangle slots are faulted in this many at a time (64 KiB), ahead of the writes:
+// one call for 16 pages costs ~3/4 of their faults one by one.
+constexpr uint64_t kPopulateSlots = 2048;
+
 double determinant_xyw(const dvec3 &a, const dvec3 &b, const dvec3 &c) {
     return a.x * (b.y * c.z - c.y * b.z) - a.y * (b.x * c.z - c.x * b.z) + a.z * (b.x * c.y - c.x * b.y);
 }
@@ -267,6 +271,7 @@ void cull_and_clip(Frame &f) {
     // (about half the pages when back faces are culled; a quarter of a 1M-triangle mesh
     // finer than the pixels). Fans of clipped triangles go after the slots; room for some
     // is reserved.
+    const bool fresh = f.triangles.capacity() < total + total / 8 + 64;  // not lent by a workspace with room
     f.kind.resize(total);
     f.triangles.reserve(total + total / 8 + 64);
     f.triangles.resize(total);
@@ -283,7 +288,8 @@ void cull_and_clip(Frame &f) {
             if (share.begin == share.end) continue;
             LightQueue faces(f, count.lighting, false);
             auto objects = objects_from(f, share.begin);
-            uint64_t slot = share.begin;
+            uint64_t slot = share.begin, populated = share.begin;
+            if (fresh) populate(&f.kind[share.begin], share.end - share.begin);
             for (uint64_t t = share.begin; t < share.end; ++t) {
                 if (t % 65536 == 0) check_cancel(f.scene);
                 const Placed &at = objects(t);
@@ -302,6 +308,10 @@ void cull_and_clip(Frame &f) {
                     }
                 }
                 if (!(k & kKeep)) continue;
+                if (fresh && slot >= populated) {  // fresh slots faulted in a run at a time, ahead of the writes
+                    populated = std::min(share.end, slot + kPopulateSlots);
+                    populate(&f.triangles[slot], (populated - slot) * sizeof(Triangle));
+                }
                 Triangle &out = f.triangles[slot];
                 for (int i = 0; i < 3; ++i) out.v[i] = at.first_vertex + tri[i];
                 out.object = at.object;

@@ -111,7 +111,7 @@ bool box_outside(const dmat4 &to_clip, const Box &b) {
 // whose index range misses its own: the same bits for any number of workers. A face is
 // crossed where it is added, not kept (a 1M-triangle mesh would keep 24 MB): only faces
 // on the border of two ranges are crossed twice.
-void face_weighted_normals(Frame &f, const zr_object &o, dvec3 *n) {
+void face_weighted_normals(Frame &f, const zr_object &o, dvec3 *n, bool fresh) {
     constexpr uint64_t kBlock = 4096;
     const double *p = o.positions;
     const uint64_t blocks = (o.n_triangles + kBlock - 1) / kBlock;
@@ -129,6 +129,7 @@ void face_weighted_normals(Frame &f, const zr_object &o, dvec3 *n) {
     // of them when the indices are scattered.
     const size_t per_worker = (o.n_positions + size_t(f.threads) - 1) / size_t(f.threads);
     parallel_for(f.threads, o.n_positions, std::max<size_t>(65536, per_worker), [&](size_t begin, size_t end) {
+        if (fresh) populate(n + begin, (end - begin) * sizeof(dvec3));
         auto mine = [&](uint32_t v) { return v >= begin && v < end; };
         // Sums are zeroed up to a block's highest index just before its faces add to them,
         // so a mesh whose indices run in order adds into lines still in cache, where zeroing
@@ -337,11 +338,12 @@ void transform_objects(Frame &f) {
     f.vertices.resize(vertices);
     f.rest.resize(vertices);
     f.derived_normal.clear();
+    const bool fresh_normals = f.derived_normal.capacity() < vertices;
     for (const Placed &at : f.placed) {
         const zr_object &o = f.scene.objects[at.object];
         if (o.normals) continue;
         f.derived_normal.resize(vertices);
-        face_weighted_normals(f, o, f.derived_normal.data() + at.first_vertex);
+        face_weighted_normals(f, o, f.derived_normal.data() + at.first_vertex, fresh_normals);
     }
     // Vertices are independent: the workers share them out across objects.
     const bool stream = !fresh && f.vertices.size() * (sizeof(Vertex) + sizeof(VertexRest)) > (size_t(16) << 20);

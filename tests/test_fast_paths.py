@@ -710,6 +710,19 @@ def test_the_core_reads_a_list_of_primitives_and_leaves_any_other_list_to_json()
         zraster.load(twice)
 
 
+def test_a_list_past_the_triangle_limit_builds_no_mesh(monkeypatch):
+    from zraster import scene
+    from zraster.scene import FAST_JSON_BYTES
+    built = []
+    monkeypatch.setattr(scene, "primitive_mesh", lambda code, params: built.append(params) or (_ for _ in ()).throw(
+        AssertionError("a mesh was built")))
+    objects = [{"primitive": {"type": "sphere", "segments": 4096, "rings": 4096}}] * 3  # 100M triangles
+    text = json.dumps({"objects": objects}) + " " * FAST_JSON_BYTES
+    with pytest.raises(zraster.SceneTooLarge, match=r"^objects\[0\]\.primitive: the scene exceeds the limit of 1000 "):
+        zraster.load(text, zraster.Limits(max_triangles=1000))
+    assert built == []
+
+
 def test_each_field_of_a_primitive_read_by_the_core_has_its_bit():
     from zraster.scene import _LISTED_BIT, FAST_JSON_BYTES, _primitive_list
     values = {"size": 1, "radius": 2.5, "segments": 8, "rings": 4, "base": 3, "height": 4.5, "translate": [1, 2, 3],

@@ -215,6 +215,7 @@ class SeenTexts {
         size_t operator()(const Key &k) const { return size_t(k.first * 0x9E3779B97F4A7C15u ^ k.second); }
     };
     static Key key(const char *p) {
+        static_assert(sizeof(Key) == kKeyBytes, "two 8-byte words");
         Key k;
         std::memcpy(&k.first, p, 8), std::memcpy(&k.second, p + 8, 8);
         return k;

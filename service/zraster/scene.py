@@ -707,10 +707,10 @@ class _Reader:
         sphere = np.flatnonzero(r["type"] == self.PRIMITIVES["sphere"][0])
         radius = params[sphere, 0].tolist()
         params[sphere, 0] = 1.0  # the unit sphere, shared by every radius: see placed_sphere
-        meshes, which, triangles = self.listed_meshes(r["type"], params, cache)
-        cap = self.limits.max_triangles
-        if cap is not None and self.triangles + triangles > cap:
+        listed = self.listed_meshes(r["type"], params, cache)
+        if listed is None:
             return None
+        meshes, which, triangles = listed
         matrices = _listed_matrices(t, degrees, s)
         positions = [meshes[m][0] for m in which]
         for i, rad in zip(sphere.tolist(), radius):
@@ -745,22 +745,26 @@ class _Reader:
                 params[mine, j] = v
         return params
 
-    def listed_meshes(self, types: np.ndarray, params: np.ndarray, cache: dict) -> tuple[list, list[int], int]:
-        """The distinct meshes, which one each object has, and their triangles in all."""
+    def listed_meshes(self, types: np.ndarray, params: np.ndarray, cache: dict) -> tuple[list, list[int], int] | None:
+        """The distinct meshes, which one each object has, and their triangles in all; None
+        past the triangle limit, found before any mesh is built."""
         kinds = {code: (kind, len(fields)) for kind, (code, fields) in self.PRIMITIVES.items()}
         distinct: dict = {}  # a row of (type, numbers) as bytes -> its mesh's index
         rows = np.ascontiguousarray(np.c_[types, params])
         which = [distinct.setdefault(row, len(distinct)) for row in rows.view(f"V{rows.itemsize * 4}").ravel().tolist()]
-        meshes, counts = [], []
+        keys = []
         for row in distinct:
             code, *values = np.frombuffer(row).tolist()
             kind, count = kinds[int(code)]
-            key = (int(code), tuple(values[:count]))
-            if key not in cache:
-                cache[key] = primitive_mesh(*key)
-            meshes.append(cache[key])
-            counts.append(primitive_triangle_count(kind, values))
-        return meshes, which, int(np.array(counts, dtype=np.int64)[which].sum())
+            keys.append((int(code), tuple(values[:count]), primitive_triangle_count(kind, values)))
+        triangles = int(np.array([n for _, _, n in keys], dtype=np.int64)[which].sum())
+        cap = self.limits.max_triangles
+        if cap is not None and self.triangles + triangles > cap:
+            return None
+        for code, values, _ in keys:
+            if (code, values) not in cache:
+                cache[code, values] = primitive_mesh(code, values)
+        return [cache[code, values] for code, values, _ in keys], which, triangles
 
     def check_size(self, width: int, height: int, samples: int) -> None:
         side = self.limits.max_side

@@ -723,6 +723,24 @@ def test_a_list_past_the_triangle_limit_builds_no_mesh(monkeypatch):
     assert built == []
 
 
+def test_a_long_list_of_primitives_is_read_a_chunk_at_a_time_between_checks_of_the_cancel():
+    from zraster.scene import FAST_JSON_BYTES
+
+    class SetOnItsThirdLook:  # a Cancel that is set once it has been looked at twice
+        looks = 0
+
+        @property
+        def is_set(self) -> bool:
+            self.looks += 1
+            return self.looks >= 3
+
+    text = json.dumps({"objects": [{"primitive": {"type": "plane"}}] * 40_000}) + " " * FAST_JSON_BYTES
+    cancel = SetOnItsThirdLook()
+    with pytest.raises(zraster.RenderCancelled, match="reading the scene"):
+        zraster.load(text, cancel=cancel)
+    assert cancel.looks == 3  # before the list, then before each of its first two chunks
+
+
 def test_each_field_of_a_primitive_read_by_the_core_has_its_bit():
     from zraster.scene import _LISTED_BIT, FAST_JSON_BYTES, _primitive_list
     values = {"size": 1, "radius": 2.5, "segments": 8, "rings": 4, "base": 3, "height": 4.5, "translate": [1, 2, 3],

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping  # not typing's: its isinstance costs a detour
+from itertools import islice
 from typing import Any
 
 import numpy as np
@@ -720,10 +721,13 @@ class _Reader:
         if not np.all((det != 0) & np.isfinite(det)):
             return None
         self.triangles += triangles
-        self.check_cancel()
-        return tuple(Object(p, meshes[m][1], meshes[m][2], matrix, Material(tuple(c), ka, kd, ks, ns), True)
-                     for p, m, matrix, c, ka, kd, ks, ns in
-                     zip(positions, which, matrices, color.tolist(), *(c.tolist() for c in coefficients)))
+        fields = zip(positions, which, matrices, color.tolist(), *(c.tolist() for c in coefficients))
+        out: list = []
+        for _ in range(0, len(r), 1 << 14):  # ~30 ms of objects between checks of the Cancel
+            self.check_cancel()
+            out += (Object(p, meshes[m][1], meshes[m][2], matrix, Material(tuple(c), ka, kd, ks, ns), True)
+                    for p, m, matrix, c, ka, kd, ks, ns in islice(fields, 1 << 14))
+        return tuple(out)
 
     def listed_params(self, r: np.ndarray) -> np.ndarray | None:
         """Each object's primitive numbers as primitive() takes them, or None."""

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping  # not typing's: its isinstance costs a detour
-from itertools import islice
 from typing import Any
 
 import numpy as np
@@ -721,12 +720,15 @@ class _Reader:
         if not np.all((det != 0) & np.isfinite(det)):
             return None
         self.triangles += triangles
-        fields = zip(positions, which, matrices, color.tolist(), *(c.tolist() for c in coefficients))
+        triangles_of, normals_of = [meshes[m][1] for m in which], [meshes[m][2] for m in which]
+        colors, numbers = list(map(tuple, color.tolist())), [c.tolist() for c in coefficients]
         out: list = []
-        for _ in range(0, len(r), 1 << 14):  # ~30 ms of objects between checks of the Cancel
+        for i in range(0, len(r), 1 << 14):  # ~10 ms of objects between checks of the Cancel
             self.check_cancel()
-            out += (Object(p, meshes[m][1], meshes[m][2], matrix, Material(tuple(c), ka, kd, ks, ns), True)
-                    for p, m, matrix, c, ka, kd, ks, ns in islice(fields, 1 << 14))
+            part = slice(i, i + (1 << 14))
+            materials = Material._bulk(colors[part], *(c[part] for c in numbers))
+            out += Object._bulk(positions[part], triangles_of[part], normals_of[part], matrices[part], materials,
+                                [True] * len(materials))
         return tuple(out)
 
     def listed_params(self, r: np.ndarray) -> np.ndarray | None:

@@ -740,11 +740,12 @@ class _Reader:
                 return None
             for j, (name, default) in enumerate(fields):
                 v = _listed(r, name, float(default))[mine]
-                if isinstance(default, int):  # a JSON integer, 3 (segments) or 2 .. 4096
+                if isinstance(default, int):  # a JSON integer within INTEGER_RANGES
                     bit = _LISTED_BIT[name]
                     if np.any((given[mine] & bit != 0) & (r["integers"][mine] & bit == 0)):
                         return None
-                    if np.any((v < (3 if name == "segments" else 2)) | (v > 4096)):
+                    lo, hi = self.INTEGER_RANGES[name]
+                    if np.any((v < lo) | (v > hi)):
                         return None
                 elif not np.all(v > 0):
                     return None
@@ -912,6 +913,7 @@ class _Reader:
     }
     PRIMITIVE_FIELDS = {kind: ("type",) + tuple(name for name, _ in params) for kind, (_, params) in PRIMITIVES.items()}
     PRIMITIVE_TYPES = tuple(PRIMITIVES)
+    INTEGER_RANGES = {"segments": (3, 4096), "rings": (2, 4096)}  # the bounds of the integer fields
 
     def primitive(self, value: Any, path: str, cache: dict):
         if type(value) is not dict and not isinstance(value, Mapping):
@@ -922,8 +924,7 @@ class _Reader:
         values = []
         for name, default in params:
             if isinstance(default, int):
-                values.append(float(self.integer(d.get(name, default), (path, name),
-                                                 3 if name == "segments" else 2, 4096)))
+                values.append(float(self.integer(d.get(name, default), (path, name), *self.INTEGER_RANGES[name])))
             else:
                 values.append(self.number(d.get(name, default), (path, name), above=0))
         self.count_triangles(primitive_triangle_count(kind, values), path)

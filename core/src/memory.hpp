@@ -19,28 +19,36 @@
 
 namespace zr {
 
-template <class T>
+// Skew: the array starts that many elements past where its allocation does. glibc maps
+// each big allocation from a fresh page, so two arrays of the same element size start at
+// the same offset in a page; streamed into at the same index in one loop, they then slowed
+// the stores down (the transform of a warm 400k-triangle frame ~5.2 ms, ~1.8 skewed apart).
+template <class T, size_t Skew = 0>
 struct BigAllocator {
     using value_type = T;
+    template <class U>
+    struct rebind {
+        using other = BigAllocator<U, Skew>;
+    };
     BigAllocator() = default;
     template <class U>
-    BigAllocator(const BigAllocator<U> &) {}
+    BigAllocator(const BigAllocator<U, Skew> &) {}
 
-    T *allocate(size_t n) { return std::allocator<T>().allocate(n); }
-    void deallocate(T *p, size_t n) { std::allocator<T>().deallocate(p, n); }
+    T *allocate(size_t n) { return std::allocator<T>().allocate(n + Skew) + Skew; }
+    void deallocate(T *p, size_t n) { std::allocator<T>().deallocate(p - Skew, n + Skew); }
     template <class U>
     void construct(U *p) noexcept { ::new (static_cast<void *>(p)) U; }  // default-initialized
     template <class U, class... A>
     void construct(U *p, A &&...a) { ::new (static_cast<void *>(p)) U(std::forward<A>(a)...); }
 
     template <class U>
-    bool operator==(const BigAllocator<U> &) const { return true; }
+    bool operator==(const BigAllocator<U, Skew> &) const { return true; }
     template <class U>
-    bool operator!=(const BigAllocator<U> &) const { return false; }
+    bool operator!=(const BigAllocator<U, Skew> &) const { return false; }
 };
 
-template <class T>
-using BigVector = std::vector<T, BigAllocator<T>>;
+template <class T, size_t Skew = 0>
+using BigVector = std::vector<T, BigAllocator<T, Skew>>;
 
 // The whole pages of memory just allocated, faulted in by one call rather than a fault
 // per page as they are first written (a cold 400k-triangle transform: ~8.4 -> ~7.3 ms).

@@ -224,7 +224,7 @@ struct Band {
 // The big arrays of a render, lent by the zr_workspace when there is one.
 struct Arrays {
     BigVector<Vertex> vertices;
-    BigVector<VertexRest> rest;           // per vertex, as vertices
+    BigVector<VertexRest, 32> rest;       // per vertex, as vertices; 2 KiB off their page offset
     BigVector<dvec3> derived_normal;      // per vertex of an object without normals: its faces' sum
     BigVector<VertexColor> vertex_color;  // gouraud only, per vertex
     BigVector<uint8_t> kind;              // per triangle of the placed objects: clip.cpp's decision

@@ -131,6 +131,15 @@ def test_numpy_arrays_are_checked_too():
         zraster.load(doc)
 
 
+def test_finite_values_whose_sum_overflows_are_finite():
+    # The check sums first: a sum that overflows must not be taken for an infinity.
+    huge = np.full((3, 3), 1e308)
+    assert zraster.load(with_("objects.0.mesh.positions", huge)).objects[0].positions.max() == 1e308
+    huge[2, 0] = -np.inf
+    with pytest.raises(zraster.SceneError, match=r"positions\[2\]: NaN or infinity"):
+        zraster.load(with_("objects.0.mesh.positions", huge))
+
+
 def test_a_missing_file_is_a_scene_error(tmp_path):
     with pytest.raises(zraster.SceneError, match="cannot read"):
         zraster.load(tmp_path / "nope.json")

@@ -114,6 +114,14 @@ class Scene(Record):
 
 # ---- reading the document ------------------------------------------------------
 
+def _all_finite(arr: np.ndarray) -> bool:
+    """A finite sum proves every value finite without a temporary array (a fresh process's
+    1M-triangle load: ~2.3 -> ~0.5 ms); only a sum that overflowed needs each value tested."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = np.add.reduce(arr, axis=None)
+    return bool(np.isfinite(total)) or bool(np.isfinite(arr).all())
+
+
 def _core_b64decode(data) -> np.ndarray | None:
     """Canonical base64 decoded by the core at memory speed; None for any other text."""
     ffi, lib = _core.ffi, _core.lib
@@ -627,7 +635,7 @@ class _Reader:
                 raise SceneError(f"{path}: must hold integer indices below 2^32 only, got {self.describe_dtype(arr)}")
             raise SceneError(f"{path}: must hold numbers only, got {self.describe_dtype(arr)}")
         if not indices:
-            if arr.dtype.kind == "f" and not np.isfinite(arr).all():  # integers are finite
+            if arr.dtype.kind == "f" and not _all_finite(arr):  # integers are finite
                 raise SceneError(f"{path}[{int(np.argwhere(~np.isfinite(arr))[0][0])}]: NaN or infinity is not allowed")
             return np.ascontiguousarray(arr, dtype=np.float64)
         return arr

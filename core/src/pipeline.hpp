@@ -43,9 +43,12 @@ constexpr int64_t kSubpixel = int64_t(1) << kSubpixelBits;
 // Window coordinates stay within +-2^21 px, so edge functions fit in int64.
 constexpr double kGuardPixels = double(1 << 21);
 constexpr uint32_t kNoTriangle = 0xffffffffu;
+// The image is drawn in bands of pixel rows.
+constexpr int kBandRows = 16, kBandRowsLog2 = 4;
+constexpr size_t kMaxBands = ZR_MAX_IMAGE_SIDE / kBandRows;
 // Band spans are two 16-bit band numbers; this one, first 1 > last 0, holds none.
 constexpr uint32_t kNoBands = 1;
-static_assert(ZR_MAX_IMAGE_SIDE / 16 < 0xffff, "band numbers fit 16 bits");
+static_assert(kMaxBands < 0xffff && kBandRows == 1 << kBandRowsLog2, "band numbers fit 16 bits");
 
 // Which planes a clip-space point is beyond (outcode_of).
 enum : unsigned {

@@ -393,8 +393,8 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.sw = f.width * f.n;
         f.sh = f.height * f.n;
         f.guard = double((1 << 22) / std::max(f.width, f.height) - 1);
-        f.band_rows = 16;
-        f.band_shift = 4 + f.n_shift;
+        f.band_rows = zr::kBandRows;
+        f.band_shift = zr::kBandRowsLog2 + f.n_shift;
         f.bin_start.assign(size_t((f.height + f.band_rows - 1) / f.band_rows) + 1, 0);
         f.depth_test = !(scene->n_objects == 1 && scene->objects[0].convex && scene->cull != ZR_CULL_NONE &&
                          !scene->debug_faces);

@@ -710,6 +710,20 @@ def test_the_core_reads_a_list_of_primitives_and_leaves_any_other_list_to_json()
         zraster.load(twice)
 
 
+def test_a_small_text_has_its_list_read_by_the_core_from_some_primitives_on():
+    from zraster.scene import FAST_JSON_BYTES, MIN_LISTED_PRIMITIVES, PrimitiveList, parse_scene_json
+    for n in (MIN_LISTED_PRIMITIVES - 1, MIN_LISTED_PRIMITIVES):
+        objects = [{"primitive": {"type": "sphere", "radius": 0.5 + i}, "transform": {"rotate_deg": [i, 0, 0]},
+                    "material": {"ks": i / 100}} for i in range(n)]
+        text = json.dumps({"width": 64, "height": 48, "objects": objects})
+        assert len(text) < FAST_JSON_BYTES
+        assert isinstance(parse_scene_json(text)["objects"], PrimitiveList) == (n == MIN_LISTED_PRIMITIVES)
+        load_both(text)
+        broken = text.replace('"radius": 0.5', '"radius": -0.5', 1)
+        with pytest.raises(zraster.SceneError, match=r"^objects\[0\]\.primitive\.radius: must be > 0"):
+            zraster.load(broken)
+
+
 def test_a_list_past_the_triangle_limit_builds_no_mesh(monkeypatch):
     from zraster import scene
     from zraster.scene import FAST_JSON_BYTES

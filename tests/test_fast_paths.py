@@ -636,16 +636,19 @@ def primitive_objects(draw):
 @settings(max_examples=EXAMPLES * 4, deadline=None, suppress_health_check=[HealthCheck.too_slow],
           derandomize=os.environ.get("ZRASTER_STRESS_RANDOM") is None)
 @given(st.lists(primitive_objects(), min_size=1, max_size=12), st.sampled_from([None, -1, 0]),
-       st.sampled_from([None, (", ", ": "), (",", ":")]), st.booleans())
-def test_a_list_of_primitives_loads_as_the_reader_reads_each_object(objects, cap, separators, first):
-    from zraster.scene import FAST_JSON_BYTES
+       st.sampled_from([None, (", ", ": "), (",", ":")]), st.booleans(), st.booleans())
+def test_a_list_of_primitives_loads_as_the_reader_reads_each_object(objects, cap, separators, first, small):
+    from zraster.scene import FAST_JSON_BYTES, MIN_LISTED_PRIMITIVES
+    if small:  # a text under FAST_JSON_BYTES, with just enough primitives for the core to read its list
+        objects = (objects * MIN_LISTED_PRIMITIVES)[:max(len(objects), MIN_LISTED_PRIMITIVES)]
     limits = None
     if cap is not None:  # a triangle limit one short of the scene's, or just enough
         limits = zraster.Limits(max_triangles=zraster.load({"objects": objects}).triangle_count + cap)
     doc = {"width": 16, "height": 12, "objects": objects, "lights": [{"type": "point", "position": [1, 2, 3]}]}
     if first:  # "objects" before the other keys
         doc = {"objects": doc.pop("objects"), **doc}
-    text = json.dumps(doc, separators=separators, indent=None if separators else 1) + " " * FAST_JSON_BYTES
+    text = json.dumps(doc, separators=separators, indent=None if separators else 1)
+    text += "" if small else " " * FAST_JSON_BYTES
     assert (load_both(text, limits) is None) == (cap == -1)
 
 

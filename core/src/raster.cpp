@@ -180,9 +180,9 @@ void bin_triangles(Frame &f) {
     };
     parallel_for(f.threads, f.shares.size(), 1, [&](size_t s0, size_t s1) {
         for (size_t s = s0; s < s1; ++s) {
-            // The share's cursors, moved on in this worker's stack: moved on in the shared
-            // array, two workers binned no faster than one (1M triangles: ~2.4 ms either way,
-            // ~1.4 ms on two workers now).
+            // The share's cursors are copied to this worker's stack and advanced there:
+            // advanced in the shared array, two workers binned no faster than one (1M
+            // triangles: ~2.4 ms either way; ~1.4 ms on two workers now).
             uint64_t mine[kMaxBands];
             std::copy(&cursor[s * bands], &cursor[s * bands] + bands, mine);
             uint32_t slot = uint32_t(f.shares[s].begin);  // the slots as cull_and_clip filled them

@@ -360,10 +360,14 @@ std::vector<uint32_t> check_scene(const zr_scene &s) {
         positions += s.objects[i].n_positions;
         triangles += s.objects[i].n_triangles;
     }
-    // A big scene's objects on every worker: their arrays are a pass over all of it. The
-    // first bad object is the one reported (parallel_for rethrows the first failing piece's).
-    const int workers = worth_threads(s.threads, positions + triangles);
+    // A big scene's objects on every worker: a look at each, and a pass over each set of
+    // arrays once (200 spheres of one mesh are no work for a second thread). The first bad
+    // object is the one reported (parallel_for rethrows the first failing piece's).
     std::vector<uint32_t> alike = first_alike(s);
+    uint64_t work = s.n_objects;
+    for (uint64_t i = 0; i < s.n_objects; ++i)
+        if (alike[i] == i) work += s.objects[i].n_positions + s.objects[i].n_triangles;
+    const int workers = worth_threads(s.threads, work);
     parallel_for(workers, s.n_objects, 1, [&](size_t begin, size_t end) {
         for (size_t i = begin; i < end; ++i)
             check_object(s.objects[i], i, s.n_objects == 1 ? workers : 1, alike[i] == i);

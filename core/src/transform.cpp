@@ -291,11 +291,12 @@ void transform_lanes(const Frame &f, const Placed &at, const double *p, const do
 }  // namespace
 
 void transform_objects(Frame &f) {
-    // Which objects lie outside, a pass over all positions: the workers share out the
-    // small objects, and each big one's positions.
+    // Which objects lie outside, a pass over the positions of each set of arrays once: the
+    // workers share out the small objects, and each big one's positions.
     auto big = [&](const zr_object &o) { return worth_threads(f.threads, o.n_positions) > 1; };
-    uint64_t positions = 0;
-    for (uint64_t i = 0; i < f.scene.n_objects; ++i) positions += f.scene.objects[i].n_positions;
+    uint64_t work = f.scene.n_objects;  // a look at each object, and the positions it is first to hold
+    for (uint64_t i = 0; i < f.scene.n_objects; ++i)
+        if (f.alike[i] == i) work += f.scene.objects[i].n_positions;
     std::vector<uint8_t> outside(f.scene.n_objects);
     // Objects sharing an earlier object's arrays take its box: kept per object only when
     // some do, so that a scene of distinct objects allocates nothing more.
@@ -306,7 +307,7 @@ void transform_objects(Frame &f) {
         outside[i] = box_outside(f.camera.view_proj * model_matrix(f.scene.objects[i].matrix), b);
         if (shared) box[i] = b;
     };
-    parallel_for(worth_threads(f.threads, positions), f.scene.n_objects, 1, [&](size_t begin, size_t end) {
+    parallel_for(worth_threads(f.threads, work), f.scene.n_objects, 1, [&](size_t begin, size_t end) {
         for (size_t i = begin; i < end; ++i) {
             const zr_object &o = f.scene.objects[i];
             if (o.n_positions == 0) outside[i] = 1;

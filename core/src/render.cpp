@@ -355,18 +355,17 @@ std::vector<uint32_t> check_scene(const zr_scene &s) {
     require(s.n_objects == 0 || s.objects, "objects: NULL");
     require(s.n_objects < (uint64_t(1) << 30), "objects: more than 2^30");
     for (uint64_t i = 0; i < s.n_lights; ++i) check_light(s.lights[i], i);
-    uint64_t positions = 0, triangles = 0;
-    for (uint64_t i = 0; i < s.n_objects; ++i) {
-        positions += s.objects[i].n_positions;
-        triangles += s.objects[i].n_triangles;
-    }
     // A big scene's objects on every worker: a look at each, and a pass over each set of
     // arrays once (200 spheres of one mesh are no work for a second thread). The first bad
     // object is the one reported (parallel_for rethrows the first failing piece's).
     std::vector<uint32_t> alike = first_alike(s);
-    uint64_t work = s.n_objects;
-    for (uint64_t i = 0; i < s.n_objects; ++i)
-        if (alike[i] == i) work += s.objects[i].n_positions + s.objects[i].n_triangles;
+    uint64_t positions = 0, triangles = 0, work = s.n_objects;
+    for (uint64_t i = 0; i < s.n_objects; ++i) {
+        const zr_object &o = s.objects[i];
+        positions += o.n_positions;
+        triangles += o.n_triangles;
+        if (alike[i] == i) work += o.n_positions + o.n_triangles;
+    }
     const int workers = worth_threads(s.threads, work);
     parallel_for(workers, s.n_objects, 1, [&](size_t begin, size_t end) {
         for (size_t i = begin; i < end; ++i)

@@ -377,6 +377,51 @@ def test_value_slots_that_cannot_be_mapped_are_a_memory_error():
     assert slots.shape == (1000,) and slots.dtype == np.uint64 and slots.flags.writeable
 
 
+def test_value_slots_are_lent_again_only_once_no_array_over_them_is_left(monkeypatch):
+    from zraster import scene as scene_module
+    monkeypatch.setattr(scene_module, "_slot_maps", [])
+    address = lambda a: a.__array_interface__["data"][0]
+    first = scene_module._value_slots(1000)
+    at = address(first)
+    view = first[10:20].view(np.float64)  # as a scene's positions are
+    del first
+    second = scene_module._value_slots(1000)
+    assert address(second) != at  # the view still uses the first mapping
+    del view
+    again = scene_module._value_slots(900)
+    assert address(again) == at  # the first mapping, kept and free again
+    assert len(scene_module._slot_maps) == 2
+    big = scene_module._value_slots(5000)  # a third: the two biggest are kept
+    assert sorted(len(kept[0]) for kept in scene_module._slot_maps) == [8000, 40000]
+    assert big.shape == (5000,)
+
+
+def lists_scene(seed: int) -> tuple[bytes, np.ndarray, np.ndarray]:
+    """A text big enough for the fast path, and the positions and triangles it holds."""
+    rng = np.random.default_rng(seed)
+    positions = rng.normal(size=(3000, 3))
+    triangles = rng.integers(0, 3000, size=(4000, 3))
+    doc = {"width": 32, "height": 24, "objects": [{"mesh": {"positions": positions.tolist(),
+                                                           "triangles": triangles.tolist()}}]}
+    return json.dumps(doc).encode(), positions, triangles
+
+
+def test_a_scene_alive_keeps_its_arrays_while_later_texts_load(monkeypatch):
+    from zraster import scene as scene_module
+    monkeypatch.setattr(scene_module, "_slot_maps", [])
+    text, positions, triangles = lists_scene(1)
+    kept = zraster.load(text)
+    for seed in (2, 3, 4):  # each loads while the first scene holds its slots
+        other_text, other_positions, _ = lists_scene(seed)
+        np.testing.assert_array_equal(zraster.load(other_text).objects[0].positions, other_positions)
+    np.testing.assert_array_equal(kept.objects[0].positions, positions)
+    np.testing.assert_array_equal(kept.objects[0].triangles, triangles)
+    del kept
+    again = zraster.load(text)  # into memory the earlier scenes used, written again
+    np.testing.assert_array_equal(again.objects[0].positions, positions)
+    np.testing.assert_array_equal(again.objects[0].triangles, triangles)
+
+
 @st.composite
 def base64_values(draw):
     """A "base64" value as JSON text: mostly big and canonical, or spoiled in a way the

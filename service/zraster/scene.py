@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+from _thread import allocate_lock  # threading.Lock itself: importing threading costs 0.6 ms
 from collections.abc import Mapping  # not typing's: its isinstance costs a detour
 from typing import Any
 
@@ -184,21 +185,47 @@ MIN_LISTED_PRIMITIVES = 32
 _MIN_ROWS = 64
 
 
-def _value_slots(count: int) -> np.ndarray:
-    """count uint64 slots of fresh memory in 4 KiB pages. Not np.empty: numpy asks the kernel
-    for transparent huge pages for any array over 4 MB, and for these slots, a reservation
-    of which only what the values fill is touched (~1/7 for JSON lists), that cost here:
-    ten huge-page faults per load of a 33 MB lists body, whose POST /render took 183 ms
-    instead of 150 (four alternating pairs of servers, medians of 9 requests)."""
-    import mmap
+# The mappings of value slots are kept for later texts: a fresh one has the kernel fault in
+# and zero again every page the values fill, ~8.8k for a 1M-triangle text of JSON lists,
+# whose load took ~135 ms instead of ~102 with one kept (medians of 9, alternating). A
+# mapping is lent to one text at a time, and again only once the array over it is gone, and
+# so every array of the scene that took values from it. At most _KEPT_SLOT_MAPS are kept,
+# the biggest, each of at most _KEPT_SLOT_BYTES (for a text of up to 256 MiB).
+_KEPT_SLOT_MAPS = 2
+_KEPT_SLOT_BYTES = 1 << 30
+_slot_maps: list = []  # [mapping, weak reference to the array lent over it]
+_slot_maps_lock = allocate_lock()
 
+
+def _value_slots(count: int) -> np.ndarray:
+    """count uint64 slots of memory in 4 KiB pages, not all of them zero. Not np.empty:
+    numpy asks the kernel for transparent huge pages for any array over 4 MB, and for
+    these slots, a reservation of which only what the values fill is touched (~1/7 for
+    JSON lists), that cost here: ten huge-page faults per load of a 33 MB lists body,
+    whose POST /render took 183 ms instead of 150 (four alternating pairs of servers,
+    medians of 9 requests)."""
+    import mmap
+    import weakref
+
+    with _slot_maps_lock:
+        for kept in reversed(_slot_maps):  # the smallest that holds them
+            if len(kept[0]) >= 8 * count and kept[1]() is None:
+                values = np.frombuffer(kept[0], dtype=np.uint64, count=count)
+                kept[1] = weakref.ref(values)
+                return values
     try:
         memory = mmap.mmap(-1, 8 * count)
     except OSError as e:  # ENOMEM: what np.empty would raise as MemoryError (the service's 503)
         raise MemoryError(f"cannot map {8 * count} bytes for the values of the scene's JSON arrays: {e.strerror}") from None
     if hasattr(mmap, "MADV_NOHUGEPAGE"):  # Linux; elsewhere the kernel's default stands
         memory.madvise(mmap.MADV_NOHUGEPAGE)
-    return np.frombuffer(memory, dtype=np.uint64)  # keeps the mapping alive, as do its views
+    values = np.frombuffer(memory, dtype=np.uint64)  # keeps the mapping alive, as do its views
+    if len(memory) <= _KEPT_SLOT_BYTES:
+        with _slot_maps_lock:
+            _slot_maps.append([memory, weakref.ref(values)])
+            _slot_maps.sort(key=lambda kept: -len(kept[0]))
+            del _slot_maps[_KEPT_SLOT_MAPS:]  # a dropped mapping lives on in the arrays lent over it
+    return values
 
 
 def _number_rows(text: bytes) -> list[tuple[int, int, np.ndarray]]:

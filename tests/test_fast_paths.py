@@ -377,23 +377,24 @@ def test_value_slots_that_cannot_be_mapped_are_a_memory_error():
     assert slots.shape == (1000,) and slots.dtype == np.uint64 and slots.flags.writeable
 
 
-def test_value_slots_are_lent_again_only_once_no_array_over_them_is_left(monkeypatch):
-    from zraster import scene as scene_module
-    monkeypatch.setattr(scene_module, "_slot_maps", [])
+def test_a_kept_mapping_is_lent_again_only_once_no_array_over_it_is_left():
+    from zraster._kept import KeptMappings
+    kept = KeptMappings(2, 1 << 20, "a test")
     address = lambda a: a.__array_interface__["data"][0]
-    first = scene_module._value_slots(1000)
+    first = kept.lend(1000, np.uint64)
     at = address(first)
     view = first[10:20].view(np.float64)  # as a scene's positions are
     del first
-    second = scene_module._value_slots(1000)
+    second = kept.lend(1000, np.uint64)
     assert address(second) != at  # the view still uses the first mapping
     del view
-    again = scene_module._value_slots(900)
-    assert address(again) == at  # the first mapping, kept and free again
-    assert len(scene_module._slot_maps) == 2
-    big = scene_module._value_slots(5000)  # a third: the two biggest are kept
-    assert sorted(len(kept[0]) for kept in scene_module._slot_maps) == [8000, 40000]
-    assert big.shape == (5000,)
+    again = kept.lend(7000, np.uint8)
+    assert address(again) == at and again.shape == (7000,)  # the first mapping, kept and free again
+    kept.lend(5000, np.uint64)  # a third, bigger: the two biggest are kept
+    kept.lend((1 << 20) + 1, np.uint8)  # beyond max_bytes: lent, not kept
+    assert sorted(len(m) for m, _ in kept._kept) == [8000, 40000]
+    with pytest.raises(MemoryError, match="cannot map .* for a test"):
+        kept.lend(1 << 58, np.uint8)
 
 
 def lists_scene(seed: int) -> tuple[bytes, np.ndarray, np.ndarray]:
@@ -406,9 +407,24 @@ def lists_scene(seed: int) -> tuple[bytes, np.ndarray, np.ndarray]:
     return json.dumps(doc).encode(), positions, triangles
 
 
+def test_a_memoryview_loads_as_its_bytes_do():
+    text, positions, triangles = lists_scene(5)
+    primitives = json.dumps({"width": 32, "height": 24, "objects": [{"primitive": {"type": "cube"}}] * 2000}).encode()
+    for body in (text, primitives, b'{"width": 8, "height": 8}'):  # in place, in place but no array, copied
+        for view in (memoryview(body), memoryview(bytearray(body)).cast("B", (len(body), 1))):
+            np.testing.assert_array_equal(zraster.render(zraster.load(view)), zraster.render(body))
+    spoiled = text[:-1]  # bad JSON: the same message, its position in the text
+    with pytest.raises(zraster.SceneError) as from_bytes:
+        zraster.load(spoiled)
+    with pytest.raises(zraster.SceneError) as from_view:
+        zraster.load(memoryview(spoiled))
+    assert str(from_view.value) == str(from_bytes.value) and "line 1 column" in str(from_view.value)
+
+
 def test_a_scene_alive_keeps_its_arrays_while_later_texts_load(monkeypatch):
     from zraster import scene as scene_module
-    monkeypatch.setattr(scene_module, "_slot_maps", [])
+    from zraster._kept import KeptMappings
+    monkeypatch.setattr(scene_module, "_VALUE_SLOTS", KeptMappings(2, 1 << 30, "values"))
     text, positions, triangles = lists_scene(1)
     kept = zraster.load(text)
     for seed in (2, 3, 4):  # each loads while the first scene holds its slots

@@ -182,6 +182,36 @@ def test_declared_content_length_over_the_limit_is_413_before_reading(client):
     assert r.status_code == 413
 
 
+def wavy_body(n: int, seed: int) -> bytes:
+    """A grid of n x n quads in JSON lists, each seed its own heights: a big text for the fast path."""
+    xs = np.linspace(-1, 1, n + 1)
+    X, Y = np.meshgrid(xs, xs)
+    Z = 0.2 * np.sin(3 * X + seed) * np.cos(2 * Y - seed)
+    a = (np.arange(n)[None, :] + (n + 1) * np.arange(n)[:, None]).ravel()
+    triangles = np.concatenate([np.c_[a, a + 1, a + n + 2], np.c_[a, a + n + 2, a + n + 1]])
+    return json.dumps({"width": 48, "height": 36, "camera": {"eye": [0, -2, 2]},
+                       "objects": [{"mesh": {"positions": np.c_[X.ravel(), Y.ravel(), Z.ravel()].tolist(),
+                                             "triangles": triangles.tolist()}}]}).encode()
+
+
+def test_big_bodies_one_after_another_each_render_as_their_document_does(client):
+    big, smaller = wavy_body(34, 1), wavy_body(28, 2)
+    assert len(big) > len(smaller) > 65536  # read in place, each into memory an earlier one may have used
+    for body in (big, smaller, big, smaller):
+        r = post_json(client, "/render", body)
+        assert r.status_code == 200, r.text
+        np.testing.assert_array_equal(zraster.decode(r.content), zraster.render(json.loads(body)))
+
+
+@pytest.mark.parametrize("off, message", [(10, "fewer than its Content-Length"), (-10, "longer than its Content-Length")])
+def test_a_big_body_unlike_its_content_length_is_422(client, off, message):
+    body = wavy_body(28, 3)
+    r = client.post("/render", content=body, headers={"content-type": "application/json",
+                                                      "content-length": str(len(body) + off)})
+    assert r.status_code == 422 and message in r.json()["message"]
+    assert post_json(client, "/render", body).status_code == 200
+
+
 def test_settings_from_environment():
     s = Settings.from_env({"ZRASTER_MAX_SIDE": "64", "ZRASTER_MAX_TRIANGLES": "10", "ZRASTER_RENDER_THREADS": "0"})
     assert (s.max_side, s.max_triangles, s.max_body_bytes, s.render_threads) == (64, 10, Settings().max_body_bytes, 0)
@@ -320,9 +350,12 @@ def minor_faults(pid: int) -> int:
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists() or platform.libc_ver()[0] != "glibc",
                     reason="needs /proc and glibc's allocator")
-def test_a_big_body_lands_on_memory_the_last_request_freed():
+@pytest.mark.parametrize("padding", [0, 24 << 20])
+def test_a_big_body_lands_on_memory_the_last_request_freed(padding):
     # 10 MB of base64 mesh. With glibc's defaults every request faulted in ~5000 fresh pages
     # for its body, text and arrays; the service keeps freed memory for the next request.
+    # Padded past 32 MiB, the body is one glibc always maps afresh (~3700 faults a request):
+    # the service reads it into a mapping it keeps.
     n = 400
     xs = np.linspace(-1, 1, n + 1)
     X, Y = np.meshgrid(xs, xs)
@@ -336,7 +369,8 @@ def test_a_big_body_lands_on_memory_the_last_request_freed():
 
     body = json.dumps({"width": 160, "height": 120, "camera": {"eye": [0, -2, 2]},
                        "objects": [{"mesh": {"positions": b64(positions), "triangles": b64(triangles)}}]}).encode()
-    assert len(body) > 10_000_000
+    body = body[:-1] + b" " * padding + b"}"
+    assert len(body) > 10_000_000 + padding
     proc, url = start_server("--render-threads", "1", "--max-triangles", "400000")
     try:
         with httpx.Client(timeout=60) as c:

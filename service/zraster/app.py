@@ -28,13 +28,14 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 
 from . import __version__, image, schema
+from ._kept import KeptMappings
 from ._core import CORE_VERSION
 from .color import convert
 from .diagram import chromaticity_png
 from .image import FORMATS, PNG_COMPRESSION, ImageWriter, depth_png, encode
 from ._core import RenderCancelled
 from .render import Cancel, render_result
-from .scene import Limits, SceneError, SceneTooLarge, load, parse_json
+from .scene import FAST_JSON_BYTES, Limits, SceneError, SceneTooLarge, load, parse_json
 
 
 @dataclass(frozen=True)
@@ -106,14 +107,26 @@ def _refuse_declared_excess(request: Request, *, required: bool) -> int:
     return cap
 
 
-async def json_body(request: Request) -> bytes:
-    """The request body, refused early when it is not JSON or is too large."""
+# A big body is read into a kept mapping, not joined into fresh memory: glibc maps any block
+# over 32 MiB afresh (_reuse_freed_memory), and the 58 MB body of a 1M-triangle scene in
+# JSON lists faulted in ~14k pages per request (POST /render 274 -> 226 ms, medians of 9
+# alternating between two servers). Mappings for two bodies at a time are kept.
+_BODIES = KeptMappings(2, 1 << 30, "the request body")
+
+
+async def _read_json(request: Request, *, in_place: bool) -> bytes | memoryview:
+    """The JSON request body, refused early when it is not JSON or is too large; in_place:
+    one of FAST_JSON_BYTES or more with a Content-Length arrives as a memoryview of a
+    kept mapping, for load to read where it is."""
     content_type = request.headers.get("content-type", "")
     media = content_type.split(";")[0].strip().lower()
     if media != "application/json" and not media.endswith("+json"):
         raise ApiError(415, "unsupported_media_type",
                        f"the body must be JSON (Content-Type: application/json), got {content_type or 'no Content-Type'}")
     cap = _refuse_declared_excess(request, required=False)
+    declared = request.headers.get("content-length", "")
+    if in_place and declared.isdigit() and int(declared) >= FAST_JSON_BYTES:
+        return await _read_into_kept(request, int(declared))
     chunks, size = [], 0
     async for chunk in request.stream():
         chunks.append(chunk)
@@ -123,12 +136,30 @@ async def json_body(request: Request) -> bytes:
     return b"".join(chunks)  # one copy
 
 
-async def scene_body(request: Request) -> tuple[bytes, dict]:
+async def _read_into_kept(request: Request, length: int) -> memoryview:
+    """A body of Content-Length length (within the limit), in a kept mapping."""
+    body, size = memoryview(_BODIES.lend(length, np.uint8)), 0
+    async for chunk in request.stream():
+        if size + len(chunk) > length:
+            raise ApiError(422, "invalid_request", f"body: longer than its Content-Length of {length} bytes")
+        body[size:size + len(chunk)] = chunk
+        size += len(chunk)
+    if size != length:  # past it, a kept mapping holds an earlier body
+        raise ApiError(422, "invalid_request", f"body: {size} bytes, fewer than its Content-Length of {length}")
+    return body
+
+
+async def json_body(request: Request) -> bytes:
+    """The request body, refused early when it is not JSON or is too large."""
+    return await _read_json(request, in_place=False)
+
+
+async def scene_body(request: Request) -> tuple[bytes | memoryview, dict]:
     """The scene JSON and any mesh files: a JSON body, or multipart/form-data with a part
     named scene and one part per mesh file (objects name them as {"mesh": {"file": ...}})."""
     media = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if media != "multipart/form-data":
-        return await json_body(request), {}
+        return await _read_json(request, in_place=True), {}
     cap = _refuse_declared_excess(request, required=True)  # the form parser reads all it is given
     try:
         form = await request.form(max_files=256, max_fields=256, max_part_size=cap)

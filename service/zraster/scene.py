@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import math
 import os
-from _thread import allocate_lock  # threading.Lock itself: importing threading costs 0.6 ms
 from collections.abc import Mapping  # not typing's: its isinstance costs a detour
 from typing import Any
 
 import numpy as np
 
 from . import _core
+from ._kept import KeptMappings
 from ._record import Record
 
 MAX_SIDE = 32768  # ZR_MAX_IMAGE_SIDE
@@ -161,10 +161,12 @@ def _unique_keys(pairs):
     return out
 
 
-def parse_json(text: str | bytes) -> Any:
+def parse_json(text: str | bytes | memoryview) -> Any:
     """JSON as the scene format reads it: no NaN or Infinity, no duplicate keys."""
     import json  # here, not at import: a scene given as a dict never needs it (~2 ms of a cold start)
 
+    if isinstance(text, memoryview):  # json reads no buffer but bytes and bytearray
+        text = bytes(text)
     try:
         return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as e:
@@ -185,47 +187,17 @@ MIN_LISTED_PRIMITIVES = 32
 _MIN_ROWS = 64
 
 
-# The mappings of value slots are kept for later texts: a fresh one has the kernel fault in
-# and zero again every page the values fill, ~8.8k for a 1M-triangle text of JSON lists,
-# whose load took ~135 ms instead of ~102 with one kept (medians of 9, alternating). A
-# mapping is lent to one text at a time, and again only once the array over it is gone, and
-# so every array of the scene that took values from it. At most _KEPT_SLOT_MAPS are kept,
-# the biggest, each of at most _KEPT_SLOT_BYTES (for a text of up to 256 MiB).
-_KEPT_SLOT_MAPS = 2
-_KEPT_SLOT_BYTES = 1 << 30
-_slot_maps: list = []  # [mapping, weak reference to the array lent over it]
-_slot_maps_lock = allocate_lock()
+# A mapping of value slots is kept for later texts: a fresh one has the kernel fault in and
+# zero again every page the values fill, ~8.8k for a 1M-triangle text of JSON lists, whose
+# load took ~120 ms instead of ~98 with one kept (medians of 9, alternating, a busy host).
+# Ten huge-page faults, as np.empty's memory had, made a 33 MB lists body's POST /render
+# take 183 ms instead of 150 (four alternating pairs of servers, medians of 9 requests).
+_VALUE_SLOTS = KeptMappings(2, 1 << 30, "the values of the scene's JSON arrays")  # texts up to 256 MiB
 
 
 def _value_slots(count: int) -> np.ndarray:
-    """count uint64 slots of memory in 4 KiB pages, not all of them zero. Not np.empty:
-    numpy asks the kernel for transparent huge pages for any array over 4 MB, and for
-    these slots, a reservation of which only what the values fill is touched (~1/7 for
-    JSON lists), that cost here: ten huge-page faults per load of a 33 MB lists body,
-    whose POST /render took 183 ms instead of 150 (four alternating pairs of servers,
-    medians of 9 requests)."""
-    import mmap
-    import weakref
-
-    with _slot_maps_lock:
-        for kept in reversed(_slot_maps):  # the smallest that holds them
-            if len(kept[0]) >= 8 * count and kept[1]() is None:
-                values = np.frombuffer(kept[0], dtype=np.uint64, count=count)
-                kept[1] = weakref.ref(values)
-                return values
-    try:
-        memory = mmap.mmap(-1, 8 * count)
-    except OSError as e:  # ENOMEM: what np.empty would raise as MemoryError (the service's 503)
-        raise MemoryError(f"cannot map {8 * count} bytes for the values of the scene's JSON arrays: {e.strerror}") from None
-    if hasattr(mmap, "MADV_NOHUGEPAGE"):  # Linux; elsewhere the kernel's default stands
-        memory.madvise(mmap.MADV_NOHUGEPAGE)
-    values = np.frombuffer(memory, dtype=np.uint64)  # keeps the mapping alive, as do its views
-    if len(memory) <= _KEPT_SLOT_BYTES:
-        with _slot_maps_lock:
-            _slot_maps.append([memory, weakref.ref(values)])
-            _slot_maps.sort(key=lambda kept: -len(kept[0]))
-            del _slot_maps[_KEPT_SLOT_MAPS:]  # a dropped mapping lives on in the arrays lent over it
-    return values
+    """count uint64 slots, of which only what the values fill is touched (~1/7 for JSON lists)."""
+    return _VALUE_SLOTS.lend(count, np.uint64)
 
 
 def _number_rows(text: bytes) -> list[tuple[int, int, np.ndarray]]:
@@ -354,7 +326,7 @@ def _primitive_list(text: bytes) -> tuple[int, int, PrimitiveList] | None:
     return span.begin, span.end, PrimitiveList(memoryview(text)[span.begin:span.end], records[:count[0]])
 
 
-def parse_scene_json(text: str | bytes) -> Any:
+def parse_scene_json(text: str | bytes | memoryview) -> Any:
     """parse_json, with the big number arrays, the base64 strings and a list of many
     primitives read by the core: the same document, the same errors (any text the fast
     path does not take whole goes to parse_json)."""
@@ -366,6 +338,8 @@ def parse_scene_json(text: str | bytes) -> Any:
         text = text.encode("utf-8", "surrogatepass")
     found = [] if small else _number_rows(text) + _base64_strings(text)
     if not found:
+        if isinstance(text, memoryview):  # read in place for its big arrays; it has none
+            text = original = bytes(text)
         primitives = _primitive_list(text)
         if primitives is None:
             return parse_json(original)
@@ -402,12 +376,16 @@ def load(doc: Any, limits: Limits | None = None, files: Mapping[str, bytes] | No
     A mesh may be {"file": NAME}: NAME is looked up in files (the parts of a multipart
     request), or, for a scene read from a path, relative to that file's folder.
     cancel: a zraster.Cancel; once it is set, reading stops with RenderCancelled within a
-    thousand objects (the JSON text itself is parsed at once).
+    thousand objects (the JSON text itself is parsed at once). A memoryview of 64 KiB or
+    more (the service's request body) is read where it is, not copied: leave it alone
+    until load returns.
     """
     if isinstance(doc, Scene):
         return doc
     text = None
-    if isinstance(doc, (bytes, bytearray, memoryview)):
+    if isinstance(doc, memoryview) and doc.c_contiguous and doc.nbytes >= FAST_JSON_BYTES:
+        text = doc.cast("B")  # read in place: the caller leaves it alone until load returns
+    elif isinstance(doc, (bytes, bytearray, memoryview)):
         text = bytes(doc)
     elif isinstance(doc, str) and doc.lstrip().startswith("{"):
         text = doc

@@ -63,6 +63,26 @@ def test_a_huge_content_length_with_a_short_body_is_refused_at_once(small_server
     assert reply.startswith(b"HTTP/1.1 413") and time.monotonic() - start < 5
 
 
+def test_a_client_gone_before_its_body_ended_leaves_no_traceback(tmp_path):
+    log_path = tmp_path / "server.log"
+    with open(log_path, "wb") as log:
+        proc, url = start_server("--max-body-bytes", "2000000", log=log)
+        try:
+            port = int(url.rsplit(":", 1)[1])
+            for declared in (1000, 500_000):  # joined, and read into a kept mapping
+                with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+                    s.sendall(b"POST /render HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                              + f"Content-Length: {declared}\r\n\r\n".encode() + b'{"width": 8,' + b" " * 300)
+                    s.shutdown(socket.SHUT_WR)  # gone: the rest never comes
+                    assert s.recv(4096) == b""  # nobody to answer
+            assert post(url, b'{"width": 8, "height": 8}').status_code == 200
+        finally:
+            proc.terminate()
+            proc.wait(10)
+    assert proc.returncode in (0, -15)
+    assert "Traceback" not in log_path.read_text(), log_path.read_text()
+
+
 def test_a_slow_client_does_not_stall_the_others(small_server):
     port, url = small_server
     body = b'{"width": 16, "height": 16}'

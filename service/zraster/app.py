@@ -26,6 +26,7 @@ from fastapi import Depends, FastAPI, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import HTMLResponse, JSONResponse, Response
+from starlette.requests import ClientDisconnect
 
 from . import __version__, image, schema
 from ._kept import KeptMappings
@@ -114,6 +115,15 @@ def _refuse_declared_excess(request: Request, *, required: bool) -> int:
 _BODIES = KeptMappings(2, 1 << 30, "the request body")
 
 
+async def _chunks(request: Request):
+    """The body as it arrives; a client gone before its end is a 499 (and no traceback in the log)."""
+    try:
+        async for chunk in request.stream():
+            yield chunk
+    except ClientDisconnect:
+        raise ApiError(499, "client_gone", "the client closed the connection before the body ended") from None
+
+
 async def _read_json(request: Request, *, in_place: bool) -> bytes | memoryview:
     """The JSON request body, refused early when it is not JSON or is too large; in_place:
     one of FAST_JSON_BYTES or more with a Content-Length arrives as a memoryview of a
@@ -128,7 +138,7 @@ async def _read_json(request: Request, *, in_place: bool) -> bytes | memoryview:
     if in_place and declared.isdigit() and int(declared) >= FAST_JSON_BYTES:
         return await _read_into_kept(request, int(declared))
     chunks, size = [], 0
-    async for chunk in request.stream():
+    async for chunk in _chunks(request):
         chunks.append(chunk)
         size += len(chunk)
         if size > cap:
@@ -139,7 +149,7 @@ async def _read_json(request: Request, *, in_place: bool) -> bytes | memoryview:
 async def _read_into_kept(request: Request, length: int) -> memoryview:
     """A body of Content-Length length (within the limit), in a kept mapping."""
     body, size = memoryview(_BODIES.lend(length, np.uint8)), 0
-    async for chunk in request.stream():
+    async for chunk in _chunks(request):
         if size + len(chunk) > length:
             raise ApiError(422, "invalid_request", f"body: longer than its Content-Length of {length} bytes")
         body[size:size + len(chunk)] = chunk

@@ -3,7 +3,6 @@ a fault and a zeroing when it is first written (~2-3 us here), a kept one nothin
 
 from __future__ import annotations
 
-import mmap
 import weakref
 from _thread import allocate_lock  # threading.Lock itself: importing threading costs 0.6 ms
 
@@ -32,6 +31,8 @@ class KeptMappings:
                     array = np.frombuffer(kept[0], dtype=dtype, count=count)
                     kept[1] = weakref.ref(array)
                     return array
+        import mmap  # here, not at import: a cold first render never needs it (~0.3 ms)
+
         try:
             memory = mmap.mmap(-1, max(size, 1))
         except OSError as e:  # ENOMEM: what np.empty would raise as MemoryError (the service's 503)

@@ -36,6 +36,16 @@ def wavy_surface():
             "material": {"color": [0.3, 0.8, 0.4], "ks": 0.3, "ns": 16}}
 
 
+def cubes_sharing_materials():
+    """A row of touching cubes whose materials repeat in runs; b, c and d each differ from a
+    in one value only (the color, ns, ks)."""
+    a = {"color": [0.9, 0.3, 0.2], "ks": 0.6, "ns": 3}
+    b, c, d = dict(a, color=[0.2, 0.6, 0.9]), dict(a, ns=30), dict(a, ks=0.0)
+    return [{"primitive": {"type": "cube", "size": 0.7}, "material": m,
+             "transform": {"rotate_deg": [15, 20, 0], "translate": [0.62 * i - 2.5, 0.08 * i - 0.3, 0]}}
+            for i, m in enumerate([a, a, b, a, c, c, a, d, b])]
+
+
 GOLDEN = {
     "lit_triangle": base(objects=[{"mesh": {"positions": [[-1, -0.8, 0], [1.2, -0.5, 0.2], [0, 1, -0.3]],
                                             "triangles": [[0, 1, 2]],
@@ -82,6 +92,8 @@ GOLDEN = {
         "primitive": {"type": "sphere", "radius": 1, "segments": 24, "rings": 12},
         "transform": [[0.5, 0, 0, 0.8], [0, 1.0, 0, 0.2], [0, 0, 0.7, -0.5], [0, 0, 0, 1]],
         "material": {"color": [0.9, 0.9, 0.3]}}]),
+    "cubes_sharing_materials": base(objects=cubes_sharing_materials()),
+    "cubes_sharing_materials_flat": base(objects=cubes_sharing_materials(), render={"shading": "flat"}),
     "colored_lights_many": base(lights=[{"type": "point", "position": [np.cos(a) * 3, 2, np.sin(a) * 3 + 1],
                                          "intensity": [abs(np.cos(a)) * 0.5, abs(np.sin(a)) * 0.5, 0.3]}
                                         for a in np.linspace(0, 6, 8)],

@@ -306,7 +306,7 @@ void light_lanes(const Frame &f, const zr_material &m, Lanes &s, LightingCount &
 }  // namespace
 
 void LightQueue::add(const zr_material &m, dvec3 position, dvec3 normal, dvec3 *to) {
-    if (n_ == kLightBatch || (n_ > 0 && &m != material_)) flush();
+    if (n_ == kLightBatch || (n_ > 0 && &m != material_ && !same_material(m, *material_))) flush();
     material_ = &m;
     position_[n_] = position, normal_[n_] = normal, out_[n_++] = to;
 }
@@ -352,7 +352,7 @@ void flush_lanes(const Frame &f, uint32_t object, Lanes &s, dvec3 *row, Lighting
 
 // One row of samples into `row`: its shading where a triangle is, else the background
 // (left unwritten with one sample per pixel: store_row writes its code itself); Phong
-// samples are lit in lanes, one object at a time.
+// samples are lit in lanes, one material at a time.
 void shade_row(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 *row) {
     const bool lanes = f.scene.shading == ZR_SHADE_PHONG && !f.scene.debug_faces;
     Lanes s;
@@ -376,10 +376,11 @@ void shade_row(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 
             row[k] = shade_sample(f, t, k, r, b.lighting);
             continue;
         }
-        if (f.triangles[t].object != object || s.n == kLanes) {
+        const uint32_t next = f.triangles[t].object;
+        if (s.n == kLanes || (next != object && s.n > 0 &&
+                              !same_material(f.scene.objects[next].material, f.scene.objects[object].material)))
             flush_lanes(f, object, s, row, b.lighting);
-            object = f.triangles[t].object;
-        }
+        object = next;
         gather_sample(f, t, k, r, s);
     }
     flush_lanes(f, object, s, row, b.lighting);

@@ -358,6 +358,7 @@ void resolve_band(const Frame &f, Band &b, const zr_target &target);  // shade.c
 void clear_band(const Frame &f, const Band &b, const zr_target &target);    // shade.cpp
 
 // Lighting helpers the clipper and the shader share.
+dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 position, dvec3 normal, LightingCount &count);
 
 // Materials equal in every bit light alike: points of objects that share one are lit in
 // the same lanes (10k cubes of one material: shading ~16 -> ~12 ms, batched per object).
@@ -365,7 +366,6 @@ inline bool same_material(const zr_material &a, const zr_material &b) {
     static_assert(sizeof(zr_material) == 7 * sizeof(double), "no padding between the values compared");
     return std::memcmp(&a, &b, sizeof(zr_material)) == 0;
 }
-dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 position, dvec3 normal, LightingCount &count);
 
 // Points lit together in SIMD lanes, each into its own *to, with the same bits as
 // illuminate(f, m, position, unit_normals ? normal : safe_normalize(normal)); lit when the

@@ -343,6 +343,7 @@ void gather_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, Lanes &s) {
     s.nx[i] = N.x, s.ny[i] = N.y, s.nz[i] = N.z;
 }
 
+// Every sample in the lanes has the material of object, the last one added (same_material).
 void flush_lanes(const Frame &f, uint32_t object, Lanes &s, dvec3 *row, LightingCount &count) {
     if (s.n == 0) return;
     light_lanes(f, f.scene.objects[object].material, s, count);

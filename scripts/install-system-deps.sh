@@ -3,7 +3,7 @@
 # playground's browser test, ca-certificates for CMake's HTTPS download of zlib-ng's source);
 # installs only those missing.
 set -euo pipefail
-packages=(g++ make cmake libglm-dev python3 python3-venv ca-certificates clang libclang-rt-14-dev chromium chromium-driver)
+packages=(g++ make cmake libglm-dev libsimdjson-dev python3 python3-venv ca-certificates clang libclang-rt-14-dev chromium chromium-driver)
 # `install-system-deps.sh speed`: also Mesa's EGL and llvmpipe, the speed benchmark's baseline.
 [ "${1:-}" = speed ] && packages+=(libegl1 libegl-mesa0 libgl1-mesa-dri)
 missing=()

@@ -1,4 +1,5 @@
 find_package(glm REQUIRED)
+find_package(simdjson REQUIRED)
 
 # The CIE 1931 colour-matching functions become a C++ initializer list at configure time.
 set(_cmf_csv ${CMAKE_CURRENT_SOURCE_DIR}/data/cie1931_2deg_1nm.csv)
@@ -11,6 +12,7 @@ endforeach()
 file(CONFIGURE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/generated/cie1931_cmf.inc CONTENT "${_cmf_inc}")
 
 set(ZR_SOURCES
+  src/read.cpp        # the scene format: JSON text and buffers into a zr_scene
   src/transform.cpp   # camera, model matrices, vertices to clip space
   src/clip.cpp        # back faces, view volume, near and guard-band clipping
   src/raster.cpp      # coverage (top-left rule) and the depth buffer
@@ -18,7 +20,6 @@ set(ZR_SOURCES
   src/color.cpp       # color models
   src/primitives.cpp  # cube, sphere, pyramid, plane
   src/render.cpp      # zr_render: checks and the stage order
-  src/scene_text.cpp  # a scene's big JSON number arrays and base64 arrays, read fast
 )
 list(TRANSFORM ZR_SOURCES PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 add_library(zraster SHARED ${ZR_SOURCES})
@@ -26,7 +27,7 @@ target_include_directories(zraster
   PUBLIC include
   PRIVATE src ${CMAKE_CURRENT_BINARY_DIR}/generated)
 find_package(Threads REQUIRED)
-target_link_libraries(zraster PRIVATE glm::glm Threads::Threads)
+target_link_libraries(zraster PRIVATE glm::glm simdjson::simdjson Threads::Threads)
 target_compile_features(zraster PRIVATE cxx_std_17)
 target_compile_definitions(zraster PRIVATE ZR_CORE_VERSION="${PROJECT_VERSION}")
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
@@ -55,7 +56,7 @@ endif()
 if(ZR_FUZZ)
   add_executable(zraster_fuzz fuzz/fuzz_render.cpp ${ZR_SOURCES})
   target_include_directories(zraster_fuzz PRIVATE include src ${CMAKE_CURRENT_BINARY_DIR}/generated)
-  target_link_libraries(zraster_fuzz PRIVATE glm::glm Threads::Threads)
+  target_link_libraries(zraster_fuzz PRIVATE glm::glm simdjson::simdjson Threads::Threads)
   target_compile_features(zraster_fuzz PRIVATE cxx_std_17)
   target_compile_definitions(zraster_fuzz PRIVATE ZR_CORE_VERSION="${PROJECT_VERSION}")
   target_compile_options(zraster_fuzz PRIVATE -fsanitize=fuzzer -ffp-contract=off -fno-math-errno -fno-trapping-math)

@@ -27,13 +27,14 @@ def post(url, body: bytes, path="/render"):
 
 
 @pytest.mark.parametrize("body,status,fragment", [
-    (b"[" * 100_000 + b"]" * 100_000, 422, "nested too deeply"),
+    (b"[" * 100_000 + b"]" * 100_000, 422, "scene: expected an object, got a list"),
+    (b'{"camera": {"eye": ' + b"[" * 100_000 + b"]" * 100_000 + b"}}", 422, "camera.eye: expected 3 numbers, got 1"),
     (b'{"objects": [{"mesh": {"positions": [[0,0,0]], "triangles": []}, "mesh": {}}]}', 422, "duplicate key 'mesh'"),
     (b'{"ambient": 1e400}', 422, "ambient: NaN or infinity"),
     (b'{"objects": [{"mesh": {"positions": [[0,0,0],[1,0,0],[0,1,0]], "triangles": [[0, 1, 4294967298]]}}]}',
      422, "index 4294967298 out of range (3 positions)"),
     (b'{"objects": [{"mesh": {"positions": [[0,0,0]], "triangles": [[0, 0, 99999999999999999999999]]}}]}',
-     422, "triangles: must hold integer indices below 2^32 only"),
+     422, "triangles[0]: index 99999999999999999999999 out of range (1 positions)"),
     (b'{"width": "\xc3\x28"}', 422, "not UTF-8"),
     (b'{"width": 512, "height": 512, "camera": {"eye": [1e308, 1e308, 1e308]}}', 200, ""),
 ])

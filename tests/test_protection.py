@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 from fastapi.testclient import TestClient
 
 import zraster
@@ -56,18 +57,22 @@ MANY_SMALL = {"width": 32, "height": 32,
 
 
 def test_a_cancel_stops_reading_a_scene_of_many_objects():
-    body = json.dumps(MANY_SMALL).encode()
-    start = time.perf_counter()
-    assert len(zraster.load(body).objects) == 30_000
-    full = time.perf_counter() - start
+    # The first object's mesh file sets the Cancel as it is read: the reader stops within
+    # the next thousand objects, long before the 30,000th.
     cancel = zraster.Cancel()
-    threading.Timer(full / 10, cancel.set).start()
-    start = time.perf_counter()
+    read = []
+
+    class Files(dict):
+        def __getitem__(self, name):
+            read.append(name)
+            cancel.set()
+            return trimesh.creation.box().export(file_type="obj").encode()
+
+    doc = dict(MANY_SMALL, objects=[{"mesh": {"file": "box.obj"}}] + MANY_SMALL["objects"])
+    assert len(zraster.load(dict(doc, objects=doc["objects"][1:])).objects) == 30_000
     with pytest.raises(zraster.RenderCancelled, match="reading the scene"):
-        zraster.load(body, cancel=cancel)
-    stopped = time.perf_counter() - start
-    print(f"\nfull read {full:.3f} s, cancelled after {stopped:.3f} s")
-    assert stopped < full * 0.7  # the JSON text itself is parsed at once, then a thousand objects at most
+        zraster.load(doc, files=Files(), cancel=cancel)
+    assert read == ["box.obj"]
 
 
 def test_service_time_budget_covers_reading_the_scene():

@@ -41,10 +41,10 @@ CASES = [
     (with_("objects.0.mesh.triangles", [[0, 1, 2], [0, 1, 40]]),
      "objects[0].mesh.triangles[1]: index 40 out of range (3 positions)"),
     (with_("objects.0.mesh.triangles", [[0, -1, 2]]), "objects[0].mesh.triangles[0]: index -1 is negative"),
-    (with_("objects.0.mesh.triangles", [[0, 1.5, 2]]), "objects[0].mesh.triangles: must hold integer indices below 2^32 only"),
+    (with_("objects.0.mesh.triangles", [[0, 1.5, 2]]), "objects[0].mesh.triangles[0][1]: expected an integer index, got 1.5"),
     (with_("objects.0.mesh.triangles", [[0, 1, 2**40]]), "index 1099511627776 out of range"),
-    (with_("objects.0.mesh.positions", [[0, 0, 0], [1, 0], [0, 1, 0]]), "objects[0].mesh.positions: every row must be 3 numbers"),
-    (with_("objects.0.mesh.positions", [[0, 0, 0], [1, 0, "x"], [0, 1, 0]]), "objects[0].mesh.positions: must hold numbers only"),
+    (with_("objects.0.mesh.positions", [[0, 0, 0], [1, 0], [0, 1, 0]]), "objects[0].mesh.positions[1]: every row must be 3 numbers, got 2"),
+    (with_("objects.0.mesh.positions", [[0, 0, 0], [1, 0, "x"], [0, 1, 0]]), "objects[0].mesh.positions[1][2]: expected a number, got a string"),
     (with_("objects.0.mesh.positions", [[0, 0, 0], [1, 0, True], [0, 1, 0]]), "objects[0].mesh.positions[1][2]: expected a number, got a boolean"),
     (with_("objects.0.mesh.positions", [[0, 0, 0], [1, 0, float("nan")], [0, 1, 0]]), "objects[0].mesh.positions[1]: NaN or infinity"),
     (with_("objects.0.mesh.normals", [[0, 0, 1]]), "objects[0].mesh.normals: 1 normals for 3 positions"),
@@ -127,7 +127,7 @@ def test_numpy_arrays_are_checked_too():
     with pytest.raises(zraster.SceneError, match=r"positions\[1\]: NaN or infinity"):
         zraster.load(doc)
     doc = with_("objects.0.mesh.positions", np.ones((3, 3), dtype=bool))
-    with pytest.raises(zraster.SceneError, match="must hold numbers only, got booleans"):
+    with pytest.raises(zraster.SceneError, match=r"positions\[0\]\[0\]: expected a number, got a boolean"):
         zraster.load(doc)
 
 
@@ -193,7 +193,7 @@ def test_binary_arrays_render_like_their_json_twins():
 
 
 @pytest.mark.parametrize("array,message", [
-    ({"dtype": "float16", "shape": [1, 3], "base64": ""}, "positions.dtype: expected one of float32, float64, got 'float16'"),
+    ({"dtype": "float16", "shape": [1, 3], "base64": ""}, "positions.dtype: expected one of float32, float64, uint32, int32, uint64, int64, got 'float16'"),
     ({"dtype": "float64", "shape": [1, 4], "base64": ""}, "positions.shape: expected [N, 3]"),
     ({"dtype": "float64", "shape": [1, 3], "base64": "!!"}, "positions.base64: not valid base64"),
     ({"dtype": "float64", "shape": [2, 3], "base64": "AAAA"}, "positions.base64: 3 bytes, but 2 x 3 float64 need 48"),

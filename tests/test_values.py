@@ -48,7 +48,7 @@ def test_types_holding_arrays_are_equal_only_to_themselves():
 
 
 @pytest.mark.parametrize("value", [Camera(), Light("directional", (1.0, 1.0, 1.0), direction=(0.0, -1.0, 0.0)),
-                                   Material(), RenderOptions(), Limits(), Scene()])
+                                   Material(), RenderOptions(), Limits(), zraster.load({})])
 def test_values_cannot_be_changed(value):
     name = type(value).__slots__[0]
     with pytest.raises(AttributeError, match="immutable"):

@@ -1,10 +1,11 @@
-// libFuzzer target: any bytes are scanned as JSON text (rows, base64 strings and a list
-// of primitives) and decoded as base64, then become a small scene, a primitive and a batch of colors. The core must answer each
+// libFuzzer target: any bytes are read as a scene's JSON text (with buffers and a mesh
+// file), then become a small scene, a primitive and a batch of colors. The core must answer each
 // with a status: never a crash, a hang or undefined behaviour (the fuzz build runs
 // under ASan and UBSan).
 #include "zraster.h"
 
 #include <cstdint>
+#include <cstdio>
 #include <cstring>
 #include <vector>
 
@@ -47,118 +48,44 @@ struct Mesh {
     std::vector<uint32_t> triangles;
 };
 
-// Whether arrays[i] has the slots of an earlier array of the same text (a repeat).
-bool repeats_earlier(const uint8_t *data, const std::vector<zr_json_rows> &arrays, uint64_t i) {
-    const zr_json_rows &a = arrays[i];
-    for (uint64_t j = 0; j < i; ++j) {
-        const zr_json_rows &b = arrays[j];
-        if (b.first == a.first && b.rows == a.rows && b.integers == a.integers && b.end - b.begin == a.end - a.begin &&
-            std::memcmp(data + a.begin, data + b.begin, a.end - a.begin) == 0)
-            return true;
+// The file reader's answer: a tetrahedron, or a refusal for a name starting with "x".
+const double kFilePositions[] = {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1};
+const int64_t kFileTriangles[] = {0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3};
+
+int32_t read_file(void *, const char *name, uint64_t, zr_mesh_file *mesh, zr_error *err) {
+    if (name[0] == 'x') {
+        std::snprintf(err->message, sizeof err->message, "refused");
+        return ZR_INVALID;
     }
-    return false;
+    *mesh = zr_mesh_file{kFilePositions, nullptr, kFileTriangles, 4, 4, ZR_FLOAT64, ZR_INT64};
+    return ZR_OK;
 }
 
-// The arrays found lie in the text, in order, apart, and their values in the buffer,
-// apart too, but for a repeat of an earlier one's text, which may have its slots; one
-// worker finds what three find.
-void scan_json(const uint8_t *data, size_t size) {
-    std::vector<zr_json_rows> arrays(8), alone(8);
-    std::vector<uint64_t> values(size / 2 + 1), values_alone(size / 2 + 1);
-    uint64_t n = 0, n_alone = 0;
-    if (zr_json_find_rows(reinterpret_cast<const char *>(data), size, 1, arrays.data(), arrays.size(), &n,
-                          values.data(), values.size(), 3, nullptr) != ZR_OK || n > arrays.size() ||
-        zr_json_find_rows(reinterpret_cast<const char *>(data), size, 1, alone.data(), alone.size(), &n_alone,
-                          values_alone.data(), values_alone.size(), 1, nullptr) != ZR_OK || n_alone != n)
-        __builtin_trap();
-    uint64_t end = 0, slots = 0;
-    for (uint64_t i = 0; i < n; ++i) {
-        const zr_json_rows &a = arrays[i], &b = alone[i];
-        const bool again = a.first < slots;
-        if (a.begin < end || a.end > size || a.end < a.begin + 7 || data[a.begin] != '[' || data[a.end - 1] != ']' ||
-            (again && !repeats_earlier(data, arrays, i)) || a.rows == 0 || a.first + 3 * a.rows > values.size())
-            __builtin_trap();
-        if (a.begin != b.begin || a.end != b.end || a.rows != b.rows || a.integers != b.integers ||
-            a.first > a.begin / 2 || std::memcmp(&values[a.first], &values_alone[b.first], 24 * a.rows))
-            __builtin_trap();
-        end = a.end;
-        if (!again) slots = a.first + 3 * a.rows;
-    }
-    std::vector<zr_json_span> spans(size / 2 + 1);
-    uint64_t n_spans = 0, after = 0;
-    if (zr_json_find_base64(reinterpret_cast<const char *>(data), size, 1, spans.data(), spans.size(), &n_spans,
-                            nullptr) != ZR_OK || n_spans > spans.size())
-        __builtin_trap();
-    for (uint64_t i = 0; i < n_spans; ++i) {  // in order, apart, quoted, with no backslash inside
-        const zr_json_span &s = spans[i];
-        if (s.begin < after || s.end > size || s.end < s.begin + 3 || data[s.begin] != '"' || data[s.end - 1] != '"' ||
-            std::memchr(data + s.begin + 1, '\\', s.end - s.begin - 2))
-            __builtin_trap();
-        after = s.end;
-    }
-    // Each span is its own first, or has an earlier first with the same bytes.
-    std::vector<uint64_t> first(n_spans);
-    if (zr_json_first_alike(reinterpret_cast<const char *>(data), size, spans.data(), n_spans, first.data(),
-                            nullptr) != ZR_OK)
-        __builtin_trap();
-    for (uint64_t i = 0; i < n_spans; ++i) {
-        const zr_json_span &s = spans[i], &f = spans[first[i]];
-        if (first[i] > i || first[first[i]] != first[i] || f.end - f.begin != s.end - s.begin ||
-            std::memcmp(data + s.begin, data + f.begin, s.end - s.begin))
-            __builtin_trap();
-    }
-    // Decoded at once, each string gives what decoding it alone gives.
-    std::vector<uint64_t> offsets(n_spans), decoded(n_spans);
-    uint64_t room = 0;
-    for (uint64_t i = 0; i < n_spans; ++i) offsets[i] = room, room += (spans[i].end - spans[i].begin - 2) / 4 * 3;
-    std::vector<uint8_t> out(room + 1);
-    if (zr_base64_decode_spans(reinterpret_cast<const char *>(data), size, spans.data(), n_spans, out.data(), room,
-                               offsets.data(), decoded.data(), 2, nullptr) != ZR_OK)
-        __builtin_trap();
-    for (uint64_t i = 0; i < n_spans; ++i) {
-        std::vector<uint8_t> alone(room + 1);
-        uint64_t n_alone = 0;
-        const bool ok = zr_base64_decode(reinterpret_cast<const char *>(data) + spans[i].begin + 1,
-                                         spans[i].end - spans[i].begin - 2, alone.data(), alone.size(), &n_alone,
-                                         nullptr) == ZR_OK;
-        if (ok != (decoded[i] != UINT64_MAX) || (ok && (decoded[i] != n_alone ||
-                                                        std::memcmp(alone.data(), out.data() + offsets[i], n_alone))))
-            __builtin_trap();
-    }
-    std::vector<uint8_t> bytes(size / 4 * 3 + 1);
-    uint64_t written = 0;
-    int32_t status = zr_base64_decode(reinterpret_cast<const char *>(data), size, bytes.data(), bytes.size(),
-                                      &written, nullptr);
-    if ((status != ZR_OK && status != ZR_INVALID) || written > size / 4 * 3) __builtin_trap();
-}
-
-// A list of primitives read is a bracketed part of the text, each object a known type
-// with only the 14 fields, integer bits among the given ones; with less room, none is read.
-void read_primitives(const uint8_t *data, size_t size) {
-    const char *text = reinterpret_cast<const char *>(data);
-    std::vector<zr_json_primitive> objects(size / 30 + 1);
-    zr_json_span list{7, 7};
-    uint64_t n = 0;
-    if (zr_json_read_primitives(text, size, &list, objects.data(), objects.size(), &n, nullptr) != ZR_OK)
-        __builtin_trap();
-    if (list.begin == list.end) {
-        if (n != 0 || list.begin != 0) __builtin_trap();
-        return;
-    }
-    if (list.end > size || list.end - list.begin < 2 || text[list.begin] != '[' || text[list.end - 1] != ']' ||
-        n > objects.size())
-        __builtin_trap();
-    for (uint64_t i = 0; i < n; ++i) {
-        const zr_json_primitive &o = objects[i];
-        if (o.type < ZR_CUBE || o.type > ZR_PLANE || o.given >> 14 || (o.integers & ~o.given)) __builtin_trap();
-    }
-    if (n > 0) {
-        zr_json_span again;
-        uint64_t fewer = 9;
-        if (zr_json_read_primitives(text, size, &again, objects.data(), n - 1, &fewer, nullptr) != ZR_OK ||
-            fewer != 0 || again.end != 0)
-            __builtin_trap();
-    }
+// The bytes as a scene text, with two buffers lent (their own bytes): the reader answers
+// with a document or a message naming a place, and a document's scene renders or is refused.
+void read_scene(const uint8_t *data, size_t size) {
+    std::vector<uint8_t> lent(data, data + size);
+    lent.resize((size + 7) / 8 * 8);
+    const zr_buffer buffers[2] = {{lent.data(), lent.size() / 24 * 24}, {lent.data(), lent.size() / 12 * 12}};
+    zr_read_input in{};
+    in.text = reinterpret_cast<const char *>(data);
+    in.length = size;
+    in.buffers = buffers;
+    in.n_buffers = 2;
+    in.read_file = read_file;
+    in.limits = zr_limits{64, 64 * 64 * 4, 20000, 64, 64 * 64 * 4 * 16};
+    zr_document *doc = nullptr;
+    zr_error err{};
+    const int32_t status = zr_read(&in, &doc, &err);
+    if ((status == ZR_OK) != (doc != nullptr) || (status != ZR_OK && !err.message[0])) __builtin_trap();
+    if (!doc) return;
+    zr_scene s = *zr_document_scene(doc);
+    s.threads = 1;
+    std::vector<uint8_t> rgb(3 * size_t(s.width) * size_t(s.height));
+    zr_target target{rgb.data(), nullptr, nullptr, nullptr, nullptr};
+    const int32_t rendered = zr_render(&s, &target, nullptr, &err);
+    if (rendered != ZR_OK && rendered != ZR_INVALID) __builtin_trap();
+    zr_document_free(doc);
 }
 
 // on_rows must see every row once, top to bottom.
@@ -176,8 +103,7 @@ int32_t see_rows(void *user, int32_t begin, int32_t end) {
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
-    scan_json(data, size);
-    read_primitives(data, size);
+    read_scene(data, size);
     Input in{data, size};
     zr_scene s;
     std::memset(&s, 0, sizeof s);

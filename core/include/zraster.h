@@ -18,7 +18,7 @@
  *   in float, the mean of the samples' unclamped intensities before encoding;
  *   optional depth: one double per pixel (see zr_target).
  *   Sampling, coverage (top-left rule), depth, lighting and encoding follow the
- *   zraster scene format, version 1 (docs/scene-format.md in the repository).
+ *   zraster scene format, version 1.1 (docs/scene-format.md in the repository).
  *
  * OWNERSHIP
  *   The caller owns every buffer passed in or out; the core never keeps a
@@ -59,7 +59,8 @@ typedef enum zr_status {
     ZR_INVALID = 1,   /* an argument breaks the documented rules */
     ZR_NO_MEMORY = 2, /* an allocation failed; nothing was written */
     ZR_INTERNAL = 3,  /* a bug in the core; the message says where */
-    ZR_CANCELLED = 4  /* zr_scene.cancel was set: the render stopped, its memory is freed */
+    ZR_CANCELLED = 4, /* zr_scene.cancel was set: the render stopped, its memory is freed */
+    ZR_TOO_LARGE = 5  /* a valid scene over one of the caller's zr_limits */
 } zr_status;
 
 typedef struct zr_error {
@@ -208,107 +209,106 @@ typedef struct zr_target {
 int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_stats *stats, zr_error *err);
 
 /* A workspace keeps a render's big arrays (vertices, triangles, bins) for the next
- * render given it (zr_scene.workspace), so a warm render does not wait for the kernel
- * to hand out and zero fresh pages. Between renders it keeps at most max_bytes; a
- * render that needed more frees the excess as it ends. One render at a time: a
- * render given a workspace another render is using fails with ZR_INVALID. The caller
+ * render given it (zr_scene.workspace), and a read's parser and text for the next read
+ * (zr_read_input.workspace), so a warm call does not wait for the kernel to hand out
+ * and zero fresh pages. Between calls it keeps at most max_bytes of each; a call that
+ * needed more frees the excess as it ends. One call at a time: a call given a
+ * workspace another call is using fails with ZR_INVALID. The caller
  * owns it: zr_workspace_free(NULL) does nothing. */
 int32_t zr_workspace_new(uint64_t max_bytes, zr_workspace **out, zr_error *err);
 void zr_workspace_free(zr_workspace *workspace);
 
-/* Reading scenes fast: the big arrays of a scene's JSON text (positions, normals,
- * triangles) parsed straight into numbers, so a binding parses only what is left.
- * An array found is one outside any string that is exactly [[n, n, n], ...] with at
- * least min_rows rows, n a JSON number (RFC 8259 grammar, JSON whitespace only). Its
- * values are those Python's json module gives: all integer literals within int64
- * become int64, else every value is the double nearest the literal. An array not of
- * that form, or with a number outside those types (1e400, 5e-324, 2^63), is left out:
- * the binding's own parser handles it, and reports its errors. An array whose text is,
- * byte for byte, one found before (a mesh written out again for each instance of it)
- * may not be parsed again: it then has that one's slots (the same first). Only arrays of
- * 1 KiB of text or more are looked for again. */
-typedef struct zr_json_rows {
-    uint64_t begin, end; /* the array is text[begin, end), from '[' to ']' */
-    uint64_t rows;       /* 3 * rows values, from slot `first` on */
-    uint64_t first;
-    int32_t integers;    /* 1: the slots hold int64; 0: double */
-} zr_json_rows;
+/* ---- Reading a scene --------------------------------------------------------
+ * zr_read takes a scene in the zraster scene format (JSON text, version 1.1) and
+ * builds a zr_scene from it, checking every rule of the format: the one reader of
+ * every entry point. On failure the message starts with the JSON path of the
+ * culprit, e.g. "objects[2].mesh.triangles[17]: index 40 out of range (30
+ * positions)"; a scene over one of the caller's limits is ZR_TOO_LARGE.
+ *
+ * Arrays come as JSON lists of rows, as base64 ({"dtype", "shape": [N, 3],
+ * "base64"}), or, from a caller in the same process, as bytes the caller lends:
+ * {"dtype", "shape": [N, 3], "buffer": K} is input->buffers[K], N x 3 values of
+ * that dtype in native byte order, row-major, read where they are when they are
+ * the core's own types (float64 vectors, uint32 indices) and suitably aligned.
+ * A mesh {"file": NAME} is asked of input->read_file, once per name.
+ *
+ * OWNERSHIP: the document owns what it parsed and decoded; it borrows the
+ * caller's buffers and the mesh files' arrays, which must outlive it. The text
+ * may be freed once zr_read returns. zr_document_free(NULL) does nothing. */
 
-/* Scans text on up to `threads` workers (0 = one per core, and at most one per MiB of
- * text; at most 256). The arrays and their values are the same for any count; their
- * slots may not be. Writes at most max_arrays zr_json_rows to arrays (in text order)
- * and their values into values, max_values 8-byte slots: an array's values start at
- * slot `first`, at most begin / 2, so length / 2 slots always suffice (slots in no
- * array may be written too). An array that does not fit is left out. *n_arrays: how
- * many were written. */
-int32_t zr_json_find_rows(const char *text, uint64_t length, uint64_t min_rows,
-                          zr_json_rows *arrays, uint64_t max_arrays, uint64_t *n_arrays,
-                          void *values, uint64_t max_values, int32_t threads, zr_error *err);
+/* simdjson reads up to this many bytes past the text: give capacity >= length +
+ * ZR_READ_PADDING (the bytes past the end may hold anything) and the text is read
+ * in place, else from a copy. */
+#define ZR_READ_PADDING 64
 
-/* The strings of the same text that are the value of a "base64" key (the scene format's
- * binary arrays), at least min_length bytes long and with no backslash in them, so a
- * binding can decode them with zr_base64_decode_spans and parse only the rest. One pass: it
- * jumps from quote to quote (memchr), knowing where each string opens and closes.
- * Writes at most max_spans to spans, in text order; *n_spans: how many. */
-typedef struct zr_json_span {
-    uint64_t begin, end; /* the string is text[begin, end), quotes included */
-} zr_json_span;
+typedef enum zr_dtype {
+    ZR_FLOAT32 = 0, ZR_FLOAT64 = 1, ZR_UINT32 = 2, ZR_INT32 = 3, ZR_UINT64 = 4, ZR_INT64 = 5
+} zr_dtype;
 
-int32_t zr_json_find_base64(const char *text, uint64_t length, uint64_t min_length,
-                            zr_json_span *spans, uint64_t max_spans, uint64_t *n_spans, zr_error *err);
+typedef struct zr_buffer {
+    const void *data;
+    uint64_t size; /* bytes */
+} zr_buffer;
 
-/* For each span i of spans[0 .. n_spans) of text, first[i]: the index of an earlier span
- * with the same bytes, itself first of its kind, or else i. A binding then decodes a
- * string written out again for each instance of a mesh once. Only spans of 1 KiB or
- * more are compared, each with at most the 4 last kept that begin with the same 16 bytes. */
-int32_t zr_json_first_alike(const char *text, uint64_t length, const zr_json_span *spans, uint64_t n_spans,
-                            uint64_t *first, zr_error *err);
+/* A mesh file's geometry, as the caller's file reader gives it. */
+typedef struct zr_mesh_file {
+    const void *positions;  /* n_positions x 3 of vector_dtype */
+    const void *normals;    /* the same, or NULL */
+    const void *triangles;  /* n_triangles x 3 of index_dtype (an integer zr_dtype) */
+    uint64_t n_positions, n_triangles;
+    int32_t vector_dtype, index_dtype;
+} zr_mesh_file;
 
-/* Decodes base64 in its canonical form: the RFC 4648 alphabet, length a multiple of
- * 4, '=' only as the last one or two characters, no whitespace. Any other text is
- * ZR_INVALID (a binding may then try its own, laxer decoder). out must hold
- * length / 4 * 3 bytes minus the padding; *written says how many were written. A long
- * text (over 64 KiB) is shared among one worker per core. */
-int32_t zr_base64_decode(const char *text, uint64_t length, uint8_t *out, uint64_t capacity,
-                         uint64_t *written, zr_error *err);
+/* Fill *mesh with the geometry of the mesh file `name` (NUL-terminated), in memory
+ * that stays the caller's until the document is freed, and return ZR_OK; or return
+ * ZR_INVALID or ZR_TOO_LARGE with a message in err (the reader prefixes its path).
+ * max_triangles: how many the scene may still add (UINT64_MAX: no limit), so a file
+ * that declares more can be refused before it is read. */
+typedef int32_t (*zr_file_fn)(void *user, const char *name, uint64_t max_triangles, zr_mesh_file *mesh, zr_error *err);
 
-/* Decodes the strings spans[0 .. n_spans) of text (as zr_json_find_base64 gives them,
- * quotes included) as zr_base64_decode would, on up to `threads` workers (0 = one per
- * core, at most 256; a long string is shared among them). String i's bytes go to out + offsets[i],
- * which must hold (its length - 2) / 4 * 3 bytes before offsets[i + 1]; written[i] is
- * how many were written, or UINT64_MAX for a string that is not canonical base64 (the
- * binding decides on it). */
-int32_t zr_base64_decode_spans(const char *text, uint64_t length, const zr_json_span *spans, uint64_t n_spans,
-                               uint8_t *out, uint64_t capacity, const uint64_t *offsets,
-                               uint64_t *written, int32_t threads, zr_error *err);
+/* What a caller accepts, checked from what the scene declares before it is spent;
+ * 0 means no limit (beyond the core's own: ZR_MAX_IMAGE_SIDE). */
+typedef struct zr_limits {
+    uint64_t max_side;         /* width and height, pixels */
+    uint64_t max_samples;      /* width * height * render.samples */
+    uint64_t max_triangles;    /* every placement of a mesh counted */
+    uint64_t max_light_points; /* point lights after expanding area lights */
+    uint64_t max_lit_samples;  /* width * height * samples * light points */
+} zr_limits;
 
-/* A scene of many small objects: the value of the top-level "objects" key read straight
- * into numbers, when every object in the list is a primitive in plain JSON,
- *   {"primitive": {"type": NAME, NUMBERS}, "transform": {"translate": [x, y, z],
- *    "rotate_deg": [x, y, z], "scale": s or [x, y, z]}, "material": {"color": [r, g, b],
- *    "ka": n, "kd": n, "ks": n, "ns": n}},
- * each part but the primitive optional, NAME "cube", "sphere", "pyramid" or "plane",
- * NUMBERS any of "size", "radius", "segments", "rings", "base", "height", no key twice,
- * no escape in a string, and every number an integer literal within int64 or a finite
- * double (as zr_json_find_rows). One object is one zr_json_primitive: its numbers are
- * those Python's json gives (float of an integer); whether each is within its field's
- * range, and whether a field belongs to the type, is the binding's to check. */
-typedef struct zr_json_primitive {
-    int32_t type;      /* zr_primitive */
-    uint32_t given;    /* bit k: the text has the k-th field below, size = bit 0 .. ns = bit 13 */
-    uint32_t integers; /* bit k: each number of field k is an integer literal */
-    double size, radius, segments, rings, base, height;
-    double translate[3], rotate_deg[3], scale[3]; /* a scale of one number: all three */
-    double color[3], ka, kd, ks, ns;             /* 0 where not given */
-} zr_json_primitive;
+typedef struct zr_read_input {
+    const char *text;   /* UTF-8 JSON, length bytes; need not end in NUL */
+    uint64_t length;
+    uint64_t capacity;  /* bytes readable at text (see ZR_READ_PADDING), or 0 */
+    const zr_buffer *buffers;
+    uint64_t n_buffers;
+    zr_file_fn read_file; /* or NULL: a scene naming a file is an error */
+    void *user;           /* given to read_file */
+    zr_limits limits;
+    const volatile int32_t *cancel; /* or NULL: set nonzero to stop reading (ZR_CANCELLED) */
+    zr_workspace *workspace;        /* or NULL: keeps the parser's memory for the next read */
+} zr_read_input;
 
-/* The list is text[list->begin, list->end), brackets included, and its *n_objects
- * objects are written to objects, in order. Any other text (no "objects" key at the
- * top, a mesh or a matrix among the objects, a list of more than max_objects) gives
- * *n_objects = 0 and list->begin = list->end = 0: the binding reads it itself. */
-int32_t zr_json_read_primitives(const char *text, uint64_t length, zr_json_span *list,
-                                zr_json_primitive *objects, uint64_t max_objects, uint64_t *n_objects,
-                                zr_error *err);
+/* What one read did. */
+typedef struct zr_read_stats {
+    uint64_t meshes_read;      /* meshes read and checked: each inline one, each entry of
+                                  "meshes" once however many objects place it, each file once */
+    uint64_t files_read;       /* mesh files asked of read_file */
+    uint64_t buffers_borrowed; /* arrays used where the caller lent them */
+    uint64_t values_parsed;    /* numbers of JSON lists read into arrays */
+    uint64_t bytes_decoded;    /* bytes of base64 arrays */
+} zr_read_stats;
+
+/* Opaque: a scene read by zr_read. */
+typedef struct zr_document zr_document;
+
+int32_t zr_read(const zr_read_input *input, zr_document **out, zr_error *err);
+
+/* The document's scene, ready for zr_render once a copy has the caller's threads,
+ * cancel, simd, debug_faces and workspace (all 0 here). Valid until the document is freed. */
+const zr_scene *zr_document_scene(const zr_document *doc);
+const zr_read_stats *zr_document_stats(const zr_document *doc);
+void zr_document_free(zr_document *doc);
 
 /* The built-in primitives, in object space, counter-clockwise from outside. */
 typedef enum zr_primitive {
@@ -347,8 +347,8 @@ int32_t zr_convert(int32_t src, int32_t dst, const double *in, uint64_t n,
 const char *zr_version(void);
 
 /* sizeof of the public structs, in this order: zr_error, zr_camera, zr_light,
- * zr_material, zr_object, zr_scene, zr_stats, zr_target, zr_json_rows, zr_json_span,
- * zr_json_primitive; 0 past the end. Lets a binding that reads this header check that
+ * zr_material, zr_object, zr_scene, zr_stats, zr_target, zr_buffer, zr_mesh_file,
+ * zr_limits, zr_read_input, zr_read_stats; 0 past the end. Lets a binding that reads this header check that
  * it agrees with the compiled library. */
 uint64_t zr_struct_size(int32_t index);
 

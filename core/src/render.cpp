@@ -3,6 +3,7 @@
 #include "parallel.hpp"
 #include "pipeline.hpp"
 #include "status.hpp"
+#include "workspace.hpp"
 
 #include <algorithm>
 #include <atomic>
@@ -12,12 +13,6 @@
 #include <mutex>
 #include <string>
 #include <utility>
-
-struct zr_workspace {
-    std::atomic<bool> busy{false};
-    uint64_t max_bytes = 0;
-    zr::Arrays arrays;
-};
 
 namespace zr {
 
@@ -446,9 +441,11 @@ extern "C" uint64_t zr_struct_size(int32_t index) {
         case 5: return sizeof(zr_scene);
         case 6: return sizeof(zr_stats);
         case 7: return sizeof(zr_target);
-        case 8: return sizeof(zr_json_rows);
-        case 9: return sizeof(zr_json_span);
-        case 10: return sizeof(zr_json_primitive);
+        case 8: return sizeof(zr_buffer);
+        case 9: return sizeof(zr_mesh_file);
+        case 10: return sizeof(zr_limits);
+        case 11: return sizeof(zr_read_input);
+        case 12: return sizeof(zr_read_stats);
         default: return 0;
     }
 }

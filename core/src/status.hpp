@@ -10,6 +10,11 @@
 
 namespace zr {
 
+// Thrown where a valid document passes one of the caller's zr_limits: ZR_TOO_LARGE.
+struct TooLarge : Invalid {
+    using Invalid::Invalid;
+};
+
 inline int32_t report(zr_error *err, int32_t status, const char *message) {
     if (err) {
         err->status = status;
@@ -23,6 +28,8 @@ int32_t guarded(zr_error *err, Body &&body) {
     try {
         body();
         return report(err, ZR_OK, "");
+    } catch (const TooLarge &e) {
+        return report(err, ZR_TOO_LARGE, e.what());
     } catch (const Invalid &e) {
         return report(err, ZR_INVALID, e.what());
     } catch (const Cancelled &) {

@@ -50,9 +50,10 @@ static zr_scene quad_scene(zr_object *object, int width, int height) {
 static void test_struct_sizes(void) {
     const size_t sizes[] = {sizeof(zr_error), sizeof(zr_camera), sizeof(zr_light), sizeof(zr_material),
                             sizeof(zr_object), sizeof(zr_scene), sizeof(zr_stats), sizeof(zr_target),
-                            sizeof(zr_json_rows), sizeof(zr_json_span), sizeof(zr_json_primitive)};
-    for (int i = 0; i < 11; ++i) CHECK(zr_struct_size(i) == sizes[i]);
-    CHECK(zr_struct_size(11) == 0);
+                            sizeof(zr_buffer), sizeof(zr_mesh_file), sizeof(zr_limits), sizeof(zr_read_input),
+                            sizeof(zr_read_stats)};
+    for (int i = 0; i < 13; ++i) CHECK(zr_struct_size(i) == sizes[i]);
+    CHECK(zr_struct_size(13) == 0);
     CHECK(strlen(zr_version()) >= 5);
 }
 
@@ -301,185 +302,63 @@ static void test_the_first_bad_row_of_a_batch_is_reported(void) {
     free(yiq);
 }
 
-/* Only a "base64" key's long string value without escapes is found, quotes included. */
-static void test_base64_strings_are_found(void) {
-    const char *text = "{\"a\": \"\\\"base64\\\": \\\"QUJD\\\"\", \"base64\" : \"QUJDRA==\", "
-                       "\"base64\": \"QU\\/J\", [\"base64\", \"QUJD\"], \"base64\":\"QQ\"}";
-    zr_json_span spans[4];
-    uint64_t n = 0;
-    zr_error err;
-    CHECK(zr_json_find_base64(text, strlen(text), 3, spans, 4, &n, &err) == ZR_OK && n == 1);
-    CHECK(n == 1 && strncmp(text + spans[0].begin, "\"QUJDRA==\"", spans[0].end - spans[0].begin) == 0 &&
-          spans[0].end - spans[0].begin == 10);
-    CHECK(zr_json_find_base64(text, strlen(text), 3, NULL, 0, &n, &err) == ZR_OK && n == 0);
-    CHECK(zr_json_find_base64(text, strlen(text), 3, spans, 4, NULL, &err) == ZR_INVALID);
+/* A scene text read by the core: its arrays in place where lent, its errors named by path. */
+static int32_t no_files(void *user, const char *name, uint64_t max_triangles, zr_mesh_file *mesh, zr_error *err) {
+    (void)user, (void)max_triangles, (void)mesh;
+    snprintf(err->message, sizeof err->message, "no file %s here", name);
+    return ZR_INVALID;
 }
 
-/* The top-level "objects" list of primitives is read whole, numbers as Python's json
- * gives them; a list with anything else in it is not read at all. */
-static void test_a_list_of_primitives_is_read(void) {
-    const char *text = "{\"camera\": {\"objects\": [1]}, \"objects\" : [{\"primitive\": {\"size\": 2, \"type\": \"cube\"}},"
-                       " {\"material\": {\"ka\": 0.5, \"color\": [1, 0, 1e-3]}, \"primitive\": {\"type\": \"sphere\","
-                       " \"segments\": 9}, \"transform\": {\"scale\": -2, \"rotate_deg\": [0, 90.5, 0]}}], \"width\": 8}";
-    const char *list = strstr(text, "[{");
-    zr_json_primitive o[3];
-    zr_json_span span;
-    uint64_t n = 0;
+static int32_t read_text(const char *text, const zr_buffer *buffers, uint64_t n_buffers, zr_document **doc,
+                         zr_error *err) {
+    zr_read_input in;
+    memset(&in, 0, sizeof in);
+    in.text = text;
+    in.length = strlen(text);
+    in.buffers = buffers;
+    in.n_buffers = n_buffers;
+    in.read_file = no_files;
+    in.limits.max_triangles = 100;
+    return zr_read(&in, doc, err);
+}
+
+static void test_a_scene_text_is_read(void) {
+    const double positions[] = {0, 0, 0, 1, 0, 0, 0, 1, 0};
+    const zr_buffer buffer = {positions, sizeof positions};
+    const char *text = "{\"width\": 8, \"height\": 4, \"meshes\": {\"t\": {\"positions\": "
+                       "{\"dtype\": \"float64\", \"shape\": [3, 3], \"buffer\": 0}, \"triangles\": [[0, 1, 2]]}},"
+                       " \"objects\": [{\"mesh\": \"t\"}, {\"mesh\": \"t\", \"transform\": {\"translate\": [1, 0, 0]}},"
+                       " {\"primitive\": {\"type\": \"cube\"}}], \"lights\": [{\"type\": \"point\", \"position\": [0, 0, 3]}]}";
+    zr_document *doc = NULL;
     zr_error err;
-    CHECK(zr_json_read_primitives(text, strlen(text), &span, o, 3, &n, &err) == ZR_OK && n == 2);
-    CHECK(span.begin == (uint64_t)(list - text) && text[span.end - 1] == ']' && text[span.end] == ',');
-    CHECK(o[0].type == ZR_CUBE && o[0].given == 1 && o[0].integers == 1 && o[0].size == 2);
-    CHECK(o[1].type == ZR_SPHERE && o[1].given == (1u << 2 | 1u << 7 | 1u << 8 | 1u << 9 | 1u << 10));
-    CHECK(o[1].integers == (1u << 2 | 1u << 8) && o[1].segments == 9);
-    CHECK(o[1].scale[0] == -2 && o[1].scale[2] == -2 && o[1].rotate_deg[1] == 90.5 && o[1].color[2] == 1e-3);
-    CHECK(o[1].ka == 0.5 && o[1].kd == 0 && o[1].size == 0);
-    CHECK(zr_json_read_primitives(text, strlen(text), &span, o, 1, &n, &err) == ZR_OK && n == 0 && span.end == 0);
-    const char *others[] = {
-        "{\"objects\": [{\"primitive\": {\"type\": \"cube\", \"type\": \"cube\"}}]}",
-        "{\"objects\": [{\"primitive\": {\"type\": \"cub\\u0065\"}}]}",
-        "{\"objects\": [{\"primitive\": {\"type\": \"cube\"}, \"transform\": {\"matrix\": []}}]}",
-        "{\"objects\": [{\"primitive\": {\"type\": \"cube\", \"size\": 1e400}}]}",
-        "{\"objects\": [{\"primitive\": {\"type\": \"cube\", \"size\": 9223372036854775808}}]}",
-        "{\"objects\": [{\"mesh\": {}}]}",
-        "{\"objects\": [{\"transform\": {}}]}",
-        "{\"objects\": [], \"objects\": []}",
-        "[{\"objects\": []}]",
+    CHECK(read_text(text, &buffer, 1, &doc, &err) == ZR_OK);
+    const zr_scene *s = zr_document_scene(doc);
+    CHECK(s && s->width == 8 && s->height == 4 && s->n_objects == 3 && s->n_lights == 1);
+    CHECK(s->objects[0].positions == positions && s->objects[1].positions == positions); /* lent, not copied */
+    CHECK(s->objects[1].matrix[3] == 1 && s->objects[2].convex == 1 && s->objects[2].n_triangles == 12);
+    CHECK(zr_document_stats(doc)->meshes_read == 1 && zr_document_stats(doc)->buffers_borrowed == 1);
+    uint8_t rgb[8 * 4 * 3];
+    zr_target target = {rgb, NULL, NULL, NULL, NULL};
+    CHECK(zr_render(s, &target, NULL, &err) == ZR_OK);
+    zr_document_free(doc);
+    zr_document_free(NULL);
+
+    struct { const char *text; int32_t status; const char *message; } bad[] = {
+        {"{\"width\": 0}", ZR_INVALID, "width: must be 1 .. 32768, got 0"},
+        {"{\"objects\": [{\"mesh\": \"nope\"}]}", ZR_INVALID, "objects[0].mesh: no mesh named 'nope' in meshes"},
+        {"{\"objects\": [{\"mesh\": {\"file\": \"a.obj\"}}]}", ZR_INVALID, "objects[0].mesh.file: no file a.obj here"},
+        {"{\"objects\": [{\"primitive\": {\"type\": \"sphere\", \"segments\": 64, \"rings\": 32}}]}", ZR_TOO_LARGE,
+         "objects[0].primitive: the scene exceeds the limit of 100 triangles"},
+        {"{\"objects\": [{\"mesh\": {\"positions\": {\"dtype\": \"float64\", \"shape\": [3, 3], \"buffer\": 1},"
+         " \"triangles\": []}}]}", ZR_INVALID, "objects[0].mesh.positions.buffer: no buffer 1 (the scene was given 1)"},
+        {"{\"width\": 4,", ZR_INVALID, "scene: invalid JSON at line 1 column "},
     };
-    for (size_t i = 0; i < sizeof others / sizeof *others; ++i) {
-        n = 1;
-        CHECK(zr_json_read_primitives(others[i], strlen(others[i]), &span, o, 3, &n, &err) == ZR_OK);
-        CHECK(n == 0 && span.begin == 0 && span.end == 0);
+    for (size_t i = 0; i < sizeof bad / sizeof *bad; ++i) {
+        doc = NULL;
+        CHECK(read_text(bad[i].text, &buffer, 1, &doc, &err) == bad[i].status && doc == NULL);
+        CHECK(strncmp(err.message, bad[i].message, strlen(bad[i].message)) == 0);
     }
-    CHECK(zr_json_read_primitives(text, strlen(text), NULL, o, 3, &n, &err) == ZR_INVALID);
-}
-
-/* Standard base64 of n bytes, for the decoder's round trips. */
-static size_t encode_base64(const uint8_t *in, size_t n, char *out) {
-    static const char *alphabet = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    size_t o = 0;
-    for (size_t i = 0; i < n; i += 3) {
-        uint32_t g = (uint32_t)in[i] << 16 | (i + 1 < n ? (uint32_t)in[i + 1] << 8 : 0) | (i + 2 < n ? in[i + 2] : 0);
-        out[o++] = alphabet[g >> 18], out[o++] = alphabet[g >> 12 & 63];
-        out[o++] = i + 1 < n ? alphabet[g >> 6 & 63] : '=';
-        out[o++] = i + 2 < n ? alphabet[g & 63] : '=';
-    }
-    return o;
-}
-
-/* Strings decoded at once give each its bytes, whatever the workers, a long string
- * shared among them included; one that is not canonical is left to the binding. */
-static void test_base64_spans_are_decoded(void) {
-    enum { LONG = 300001 }; /* > 64 KiB of text: cut into runs */
-    const size_t sizes[4] = {LONG, 2, 0, 7};
-    uint8_t *bytes = malloc(LONG);
-    char *text = malloc(4 * LONG + 64);
-    zr_json_span spans[5];
-    uint64_t offsets[5], written[5];
-    size_t at = 0, capacity = 0;
-    for (size_t i = 0; i < LONG; ++i) bytes[i] = (uint8_t)(i * 2654435761u >> 13);
-    for (int k = 0; k < 4; ++k) {
-        spans[k].begin = at;
-        text[at++] = '"';
-        at += encode_base64(bytes + k, sizes[k], text + at);
-        text[at++] = '"';
-        spans[k].end = at;
-        text[at++] = ',';
-        offsets[k] = capacity;
-        capacity += (spans[k].end - spans[k].begin - 2) / 4 * 3 + 5; /* room between them */
-    }
-    memcpy(text + at, "\"QUJ*\"", 6); /* not base64 */
-    spans[4].begin = at, spans[4].end = at + 6, offsets[4] = capacity;
-    at += 6, capacity += 3;
-    uint8_t *out = malloc(capacity);
-    for (int threads = 0; threads <= 3; ++threads) {
-        memset(out, 0xAB, capacity);
-        zr_error err;
-        CHECK(zr_base64_decode_spans(text, at, spans, 5, out, capacity, offsets, written, threads, &err) == ZR_OK);
-        for (int k = 0; k < 4; ++k)
-            CHECK(written[k] == sizes[k] && memcmp(out + offsets[k], bytes + k, sizes[k]) == 0 &&
-                  out[offsets[k] + sizes[k]] == 0xAB);
-        CHECK(written[4] == UINT64_MAX);
-    }
-    zr_error err;
-    uint64_t late[2] = {offsets[1], offsets[0]}; /* the second overlaps the first */
-    CHECK(zr_base64_decode_spans(text, at, spans, 2, out, capacity, late, written, 1, &err) == ZR_INVALID);
-    CHECK(zr_base64_decode_spans(text, at, spans, 1, out, offsets[1] - 6, offsets, written, 1, &err) == ZR_INVALID);
-    CHECK(zr_base64_decode_spans(text, spans[0].end - 1, spans, 1, out, capacity, offsets, written, 1, &err) ==
-          ZR_INVALID);
-    CHECK(zr_base64_decode_spans(text, at, spans, 5, out, capacity, offsets, written, -1, &err) == ZR_INVALID);
-    free(bytes), free(text), free(out);
-}
-
-/* Wherever the workers' parts begin (inside a string that looks like rows, inside an
- * array, between them), they find what one worker finds, with the same values. */
-static void test_rows_are_found_alike_by_any_workers(void) {
-    char text[4096];
-    size_t at = 0;
-    at += (size_t)sprintf(text + at, "{\"s\": \"[[1, 2, 3], [4, 5, 6]] \\\" [[7, 8, 9]]\", \"a\": [");
-    for (int i = 0; i < 60; ++i) at += (size_t)sprintf(text + at, "%s[%d, %d.5, -%d]", i ? ", " : "", i, i, i);
-    at += (size_t)sprintf(text + at, "], \"t\": \"x\", \"b\": [[[1, 2, 3], [1, 2, 3]], [[4, 5, 6]]], \"c\": [[1, 2], [3, 4, 5]]}");
-    uint64_t one[8][5], values_one[2048], values[2048];
-    zr_json_rows arrays[8];
-    uint64_t n_one = 0, n = 0;
-    zr_error err;
-    CHECK(zr_json_find_rows(text, at, 1, arrays, 8, &n_one, values_one, 2048, 1, &err) == ZR_OK && n_one == 3);
-    for (uint64_t i = 0; i < n_one; ++i)
-        one[i][0] = arrays[i].begin, one[i][1] = arrays[i].end, one[i][2] = arrays[i].rows, one[i][3] = arrays[i].first,
-        one[i][4] = (uint64_t)arrays[i].integers;
-    CHECK(n_one == 3 && arrays[0].rows == 60 && !arrays[0].integers && arrays[1].rows == 2 && arrays[2].rows == 1);
-    CHECK(zr_json_find_rows(text, at, 1, arrays, 8, &n, values, 2048, -1, &err) == ZR_INVALID);
-    CHECK(zr_json_find_rows(text, at, 1, arrays, 8, &n, values, 2048, 257, &err) == ZR_INVALID);
-    for (int threads = 2; threads <= 256; threads += threads < 64 ? 1 : 64) {
-        CHECK(zr_json_find_rows(text, at, 1, arrays, 8, &n, values, 2048, threads, &err) == ZR_OK && n == n_one);
-        for (uint64_t i = 0; i < n && i < n_one; ++i)
-            CHECK(arrays[i].begin == one[i][0] && arrays[i].end == one[i][1] && arrays[i].rows == one[i][2] &&
-                  (uint64_t)arrays[i].integers == one[i][4] && arrays[i].first <= arrays[i].begin / 2 &&
-                  memcmp(values + arrays[i].first, values_one + one[i][3], 24 * one[i][2]) == 0);
-    }
-}
-
-/* An array written again byte for byte (a mesh for each of its instances) has the
- * first one's slots; one that differs in a single character has its own. So for strings. */
-static void test_repeated_rows_have_the_first_ones_slots(void) {
-    static char rows[3][4096], text[16384], strings[8192];
-    static uint64_t values[8192];
-    for (int k = 0; k < 3; ++k) {
-        size_t at = 0;
-        for (int i = 0; i < 100; ++i) /* over 1 KiB: looked for again */
-            at += (size_t)sprintf(rows[k] + at, "%s[%d, %d.5, -%d]", i ? ", " : "[", i + (k == 1 ? 100 : 0), i, i);
-        sprintf(rows[k] + at, "]");
-    }
-    rows[2][strlen(rows[2]) - 3] = '8'; /* the last row's -99 is -98 */
-    const size_t length = (size_t)sprintf(text, "{\"a\": %s, \"b\": %s, \"c\": %s, \"d\": %s}", rows[0], rows[1],
-                                          rows[0], rows[2]);
-    zr_json_rows arrays[8];
-    uint64_t n = 0;
-    zr_error err;
-    CHECK(zr_json_find_rows(text, length, 1, arrays, 8, &n, values, 8192, 1, &err) == ZR_OK && n == 4);
-    CHECK(arrays[2].first == arrays[0].first && arrays[2].rows == 100 && arrays[2].end - arrays[2].begin == strlen(rows[0]));
-    CHECK(arrays[1].first != arrays[0].first && arrays[3].first != arrays[0].first);
-    double last[2];
-    memcpy(&last[0], &values[arrays[0].first + 299], 8), memcpy(&last[1], &values[arrays[3].first + 299], 8);
-    CHECK(last[0] == -99 && last[1] == -98);
-
-    /* "AAA...", "BBB...", "AAA...", "AAA...B" of 1200 characters, then "QUJD" twice */
-    const char fill[4] = {'A', 'B', 'A', 'A'};
-    zr_json_span spans[6];
-    size_t at = 0;
-    for (int k = 0; k < 4; ++k) {
-        spans[k].begin = at;
-        strings[at++] = '"';
-        memset(strings + at, fill[k], 1200), at += 1200;
-        if (k == 3) strings[at - 1] = 'B';
-        strings[at++] = '"', spans[k].end = at, strings[at++] = ' ';
-    }
-    for (int k = 4; k < 6; ++k) spans[k].begin = at, at += (size_t)sprintf(strings + at, "\"QUJD\""), spans[k].end = at;
-    uint64_t first[6];
-    CHECK(zr_json_first_alike(strings, at, spans, 6, first, &err) == ZR_OK);
-    CHECK(first[0] == 0 && first[1] == 1 && first[2] == 0 && first[3] == 3);
-    CHECK(first[4] == 4 && first[5] == 5); /* under 1 KiB: never compared */
-    spans[5].end = at + 1;
-    CHECK(zr_json_first_alike(strings, at, spans, 6, first, &err) == ZR_INVALID);
+    CHECK(zr_read(NULL, &doc, &err) == ZR_INVALID);
 }
 
 static void test_sphere_counts(void) {
@@ -530,11 +409,7 @@ int main(void) {
     test_workspace_reuse_changes_nothing();
     test_simd_paths_agree();
     test_rows_are_given_in_order();
-    test_base64_strings_are_found();
-    test_a_list_of_primitives_is_read();
-    test_base64_spans_are_decoded();
-    test_rows_are_found_alike_by_any_workers();
-    test_repeated_rows_have_the_first_ones_slots();
+    test_a_scene_text_is_read();
     test_convert_white_to_yiq();
     test_the_first_bad_row_of_a_batch_is_reported();
     test_sphere_counts();

@@ -14,12 +14,15 @@ cold import, measured with ``python -X importtime``.
 
 from __future__ import annotations
 
+import atexit
 import os
+from _thread import allocate_lock  # threading.Lock itself: importing threading costs 0.6 ms
+from contextlib import contextmanager
 
 from ._ffi import ffi
 
 _STRUCTS = ("zr_error", "zr_camera", "zr_light", "zr_material", "zr_object", "zr_scene", "zr_stats",
-            "zr_target", "zr_json_rows", "zr_json_span", "zr_json_primitive")
+            "zr_target", "zr_buffer", "zr_mesh_file", "zr_limits", "zr_read_input", "zr_read_stats")
 
 
 def _load():
@@ -73,3 +76,35 @@ def check(status: int, err) -> None:
     if status == lib.ZR_CANCELLED:
         raise RenderCancelled(message)
     raise CoreError(message)
+
+
+# Workspaces keep a call's memory for the next (zr_workspace_new): a render's big arrays, a
+# read's parser and text, so warm calls skip the kernel's zeroing of fresh pages. A call
+# takes an idle one or makes one, and gives it back; at most _IDLE wait, each keeping at
+# most _KEPT_BYTES.
+_IDLE = 2
+_KEPT_BYTES = 256 << 20
+_idle: list = []
+_idle_lock = allocate_lock()
+
+
+@contextmanager
+def workspace():
+    """An idle workspace, or a new one, for one call of the core."""
+    with _idle_lock:
+        taken = _idle.pop() if _idle else None
+    if taken is None:
+        out, err = ffi.new("zr_workspace **"), ffi.new("zr_error *")
+        check(lib.zr_workspace_new(_KEPT_BYTES, out, err), err)
+        taken = ffi.gc(out[0], lib.zr_workspace_free)
+    try:
+        yield taken
+    finally:
+        with _idle_lock:
+            if len(_idle) < _IDLE:
+                _idle.append(taken)
+
+
+# Freed while the core is still loaded: at interpreter exit modules are torn down in no
+# set order, and a workspace freed after the library is unloaded would call into nothing.
+atexit.register(_idle.clear)

@@ -1,4 +1,4 @@
-"""Record: the base of zraster's immutable value types (Scene, Camera, Stats, ...).
+"""Record: the base of zraster's immutable value types (Camera, Light, Stats, ...).
 
 It gives what ``dataclass(frozen=True)`` would: keyword or positional construction with
 defaults, repr, == and hash over the fields, no assignment, pickling. Not dataclasses: on
@@ -11,9 +11,6 @@ with ``self._init(locals())``. Identity types (holding numpy arrays) set
 """
 
 from __future__ import annotations
-
-from collections import deque
-from itertools import repeat
 
 
 class Record:
@@ -28,15 +25,6 @@ class Record:
     def _init(self, values: dict) -> None:
         for name, set_field in self._fields:
             set_field(self, values[name])
-
-    @classmethod
-    def _bulk(cls, *columns) -> list:
-        """Records of checked values given a field at a time, one sequence per field in
-        order: ~0.26 us a record, against ~0.7 through __init__ (10k Materials)."""
-        records = list(map(object.__new__, repeat(cls, len(columns[0]))))
-        for (_, set_field), column in zip(cls._fields, columns):
-            deque(map(set_field, records, column), maxlen=0)  # the slots' own setters, called from C
-        return records
 
     def _values(self) -> tuple:
         return tuple(getattr(self, name) for name in self.__slots__)

@@ -36,7 +36,9 @@ from .diagram import chromaticity_png
 from .image import FORMATS, PNG_COMPRESSION, ImageWriter, depth_png, encode
 from ._core import RenderCancelled
 from .render import Cancel, render_result
-from .scene import FAST_JSON_BYTES, Limits, SceneError, SceneTooLarge, load, parse_json
+from .scene import Limits, SceneError, SceneTooLarge, load, parse_json
+
+FAST_JSON_BYTES = 1 << 16  # a body this big is read into a kept mapping
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,7 @@
-"""Rendering: a validated Scene packed into the core's structs, zero copy for arrays."""
+"""Rendering: a Scene the core has read, rendered into numpy arrays or an encoded image."""
 
 from __future__ import annotations
 
-import atexit
-from _thread import allocate_lock  # threading.Lock itself: importing threading costs 0.6 ms
 from collections.abc import Callable
 
 import numpy as np
@@ -13,13 +11,6 @@ from ._record import Record
 from .image import PNG_COMPRESSION, ImageWriter
 from .scene import Scene, SceneError, load
 
-_PROJECTION = {"perspective": 0, "orthographic": 1}
-_LIGHT = {"point": 0, "directional": 1, "area": 2}
-_CULL = {"back": 0, "front": 1, "none": 2}
-_SHADING = {"phong": 0, "gouraud": 1, "flat": 2}
-_SPECULAR = {"blinn": 0, "phong": 1}
-_ENCODING = {"linear": 0, "srgb": 1}
-_DEPTH = {"plane": 0, "incremental": 1}
 SIMD = {"auto": 0, "baseline": 1, "avx2": 2, "avx512": 3}
 _SIMD_NAME = {v: k for k, v in SIMD.items()}
 
@@ -70,107 +61,9 @@ class RenderResult(Record):
         self._init(locals())
 
 
-# Workspaces keep a render's big arrays for the next render (zr_workspace_new), so warm
-# renders skip the kernel's zeroing of fresh pages. A render takes an idle one or makes
-# one, and gives it back; at most _IDLE wait, each keeping at most _KEPT_BYTES.
-_IDLE = 2
-_KEPT_BYTES = 256 << 20
-_idle: list = []
-_idle_lock = allocate_lock()
-
-
-def _take_workspace():
-    with _idle_lock:
-        if _idle:
-            return _idle.pop()
-    ffi, lib = _core.ffi, _core.lib
-    out, err = ffi.new("zr_workspace **"), ffi.new("zr_error *")
-    _core.check(lib.zr_workspace_new(_KEPT_BYTES, out, err), err)
-    return ffi.gc(out[0], lib.zr_workspace_free)
-
-
-def _give_back(workspace) -> None:
-    with _idle_lock:
-        if len(_idle) < _IDLE:
-            _idle.append(workspace)
-
-
-# Freed while the core is still loaded: at interpreter exit modules are torn down in no
-# set order, and a workspace freed after the library is unloaded would call into nothing.
-atexit.register(_idle.clear)
-
-
-# zr_object as a numpy record: a scene's 30k objects are filled in ~30 ms, against ~75 a struct at a time.
-_OBJECT_RECORD = _core.record("zr_object", (
-    ("positions", np.uintp, ("positions",)), ("normals", np.uintp, ("normals",)), ("triangles", np.uintp, ("triangles",)),
-    ("n_positions", np.uint64, ("n_positions",)), ("n_triangles", np.uint64, ("n_triangles",)),
-    ("matrix", (np.float64, (4, 4)), ("matrix",)), ("color", (np.float64, (3,)), ("material", "color")),
-    ("ka", np.float64, ("material", "ka")), ("kd", np.float64, ("material", "kd")), ("ks", np.float64, ("material", "ks")),
-    ("ns", np.float64, ("material", "ns")), ("convex", np.int32, ("convex",))))
-
-
-def _fill_objects(objects, scene_objects: tuple, keep: list) -> None:
-    """Fill the zr_object array from the Scene's objects; keep gets one view of each array
-    (shared by every object that holds it), which the pointers are borrowed from."""
-    if not scene_objects:
-        return
-    ffi = _core.ffi
-    addresses: dict = {}
-
-    def address(ctype: str, array: np.ndarray) -> int:
-        a = addresses.get(id(array))
-        if a is None:
-            view = ffi.from_buffer(ctype, array)
-            keep.append(view)
-            a = addresses[id(array)] = int(ffi.cast("uintptr_t", view))
-        return a
-
-    table = np.frombuffer(ffi.buffer(objects), dtype=_OBJECT_RECORD)[:len(scene_objects)]
-    table["positions"] = [address("double[]", o.positions) for o in scene_objects]
-    table["triangles"] = [address("uint32_t[]", o.triangles) for o in scene_objects]
-    table["normals"] = [0 if o.normals is None else address("double[]", o.normals) for o in scene_objects]
-    table["n_positions"] = [len(o.positions) for o in scene_objects]
-    table["n_triangles"] = [len(o.triangles) for o in scene_objects]
-    table["matrix"] = [o.matrix for o in scene_objects]
-    materials = [o.material for o in scene_objects]
-    table["color"] = [m.color for m in materials]
-    for name in ("ka", "kd", "ks", "ns"):
-        table[name] = [getattr(m, name) for m in materials]
-    table["convex"] = [o.convex for o in scene_objects]
-
-
-def _pack(scene: Scene, keep: list, threads: int, cancel: Cancel | None, debug_faces: bool = False,
-          simd: str = "auto"):
-    """The zr_scene for a Scene; keep holds every buffer the structs point into."""
-    ffi = _core.ffi
-    s = ffi.new("zr_scene *")
-    keep.append(s)
-    s.width, s.height = scene.width, scene.height
-    s.background = list(scene.background)
-    s.ambient = list(scene.ambient)
-    c = scene.camera
-    s.camera.projection = _PROJECTION[c.projection]
-    s.camera.eye, s.camera.target, s.camera.up = list(c.eye), list(c.target), list(c.up)
-    s.camera.fov_y_deg, s.camera.ortho_height = c.fov_y_deg, c.ortho_height
-    s.camera.near_plane, s.camera.far_plane = c.near, c.far
-
-    lights = ffi.new("zr_light[]", max(1, len(scene.lights)))
-    keep.append(lights)
-    for dst, l in zip(lights, scene.lights):
-        dst.type = _LIGHT[l.type]
-        dst.samples = list(l.samples)
-        dst.position, dst.direction = list(l.position), list(l.direction)
-        dst.u, dst.v, dst.intensity = list(l.u), list(l.v), list(l.intensity)
-    s.lights, s.n_lights = lights, len(scene.lights)
-
-    objects = ffi.new("zr_object[]", max(1, len(scene.objects)))
-    keep.append(objects)
-    _fill_objects(objects, scene.objects, keep)
-    s.objects, s.n_objects = objects, len(scene.objects)
-
-    r = scene.render
-    s.cull, s.shading, s.specular = _CULL[r.cull], _SHADING[r.shading], _SPECULAR[r.specular]
-    s.samples, s.encoding, s.depth_mode = r.samples, _ENCODING[r.encoding], _DEPTH[r.depth]
+def _pack(scene: Scene, threads: int, cancel: Cancel | None, debug_faces: bool = False, simd: str = "auto"):
+    """The zr_scene of a read Scene, with this render's own settings."""
+    s = _core.ffi.new("zr_scene *", scene._scene[0])
     s.threads = threads
     s.cancel = _core.ffi.NULL if cancel is None else cancel._flag
     s.debug_faces = int(debug_faces)
@@ -203,8 +96,8 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
         raise ValueError(f"on_rows: expected a callable or None, got {on_rows!r}")
     scene = load(scene, cancel=cancel)
     ffi, lib = _core.ffi, _core.lib
-    keep: list = []
-    packed = _pack(scene, keep, threads, cancel, debug_faces, simd)
+    keep: list = [scene]  # the scene's document holds the arrays the core reads
+    packed = _pack(scene, threads, cancel, debug_faces, simd)
     image = np.empty((scene.height, scene.width, 3), dtype=np.uint8)
     hdr = np.empty((scene.height, scene.width, 3), dtype=np.float32) if linear else None
     z = np.empty((scene.height, scene.width)) if depth else None
@@ -228,11 +121,8 @@ def render_result(scene, *, linear: bool = False, depth: bool = False, threads: 
 
         target.on_rows = callback = ffi.callback("zr_rows_fn", give_rows, onerror=refuse)
         keep.append(callback)
-    packed.workspace = workspace = _take_workspace()
-    try:
+    with _core.workspace() as packed.workspace:
         status = lib.zr_render(packed, target, stats, err)
-    finally:
-        _give_back(workspace)
     if failed:
         raise failed[0]
     try:

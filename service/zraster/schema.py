@@ -1,6 +1,6 @@
 """JSON Schemas of the scene format and the conversion request, for the published API.
 
-The scene model (scene.py) is what enforces the format; these schemas describe it to
+The core's reader (core/src/read.cpp) is what enforces the format; these schemas describe it to
 clients and tools. tests/test_openapi.py checks that every example scene and the
 repository's example files validate against them and load, and that bad scenes the
 model rejects for their shape are rejected here too.
@@ -49,8 +49,17 @@ def _binary(dtypes: list[str]) -> dict:
                    description="N x 3 little-endian array as base64: no JSON number parsing for big meshes")
 
 
-ROWS = {"oneOf": [{"type": "array", "items": VEC3}, _binary(["float32", "float64"])]}
-INDEX_ROWS = {"oneOf": [{"type": "array", "items": _triple({"type": "integer", "minimum": 0})}, _binary(["uint32"])]}
+INDEX_DTYPES = ["uint32", "int32", "uint64", "int64"]
+ROWS = {"oneOf": [{"type": "array", "items": VEC3}, _binary(["float32", "float64", *INDEX_DTYPES])]}
+INDEX_ROWS = {"oneOf": [{"type": "array", "items": _triple({"type": "integer", "minimum": 0})}, _binary(INDEX_DTYPES)]}
+MESH = {"oneOf": [
+    _closed({"positions": ROWS, "triangles": INDEX_ROWS,
+             "normals": {"oneOf": [*ROWS["oneOf"], {"type": "null", "description": "none: derived from the faces"}]}},
+            required=("positions", "triangles")),
+    _closed({"file": {"type": "string", "pattern": r"\.(obj|stl|ply|glb)$",
+                      "description": "a mesh file sent as a multipart part of this name (CLI: beside the scene file)"}},
+            required=("file",)),
+]}
 
 SCENE_EXAMPLE = {
     "width": 640, "height": 480,
@@ -96,12 +105,7 @@ SCENE = _closed({
                 required=("type", "position", "u")),
     ]}},
     "objects": {"type": "array", "items": _closed({
-        "mesh": {"oneOf": [
-            _closed({"positions": ROWS, "triangles": INDEX_ROWS, "normals": ROWS}, required=("positions", "triangles")),
-            _closed({"file": {"type": "string", "pattern": r"\.(obj|stl|ply|glb)$",
-                              "description": "a mesh file sent as a multipart part of this name (CLI: beside the scene file)"}},
-                    required=("file",)),
-        ]},
+        "mesh": {"oneOf": [*MESH["oneOf"], {"type": "string", "description": "the name of an entry of meshes"}]},
         "primitive": {"oneOf": [
             _primitive("cube", size=POSITIVE),
             _primitive("sphere", radius=POSITIVE,
@@ -118,6 +122,8 @@ SCENE = _closed({
         ]},
         "material": _closed({"color": RGB, "ka": NONNEG, "kd": NONNEG, "ks": NONNEG, "ns": NONNEG}),
     }, oneOf=[{"required": ["mesh"]}, {"required": ["primitive"]}])},
+    "meshes": {"type": "object", "additionalProperties": MESH,
+               "description": "named meshes, each placed by the objects that name it: read and checked once"},
     "render": _closed({
         "cull": {"enum": ["back", "front", "none"]},
         "shading": {"enum": ["phong", "gouraud", "flat"]},
@@ -127,7 +133,7 @@ SCENE = _closed({
         "depth": {"enum": ["plane", "incremental"],
                   "description": "zraster's addition: per-sample plane evaluation or the lecture's incremental z' = z - A/C"},
     }),
-}, title="Scene", description="The zraster scene format, version 1 (docs/scene-format.md).",
+}, title="Scene", description="The zraster scene format, version 1.1 (docs/scene-format.md).",
     examples=[SCENE_EXAMPLE])
 
 SPACE_NAMES = ["rgb", "srgb", "xyz", "xyy", "yiq", "cmy", "cmyk", "hsv", "hls", "lab", "wavelength", "dominant"]

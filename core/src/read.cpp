@@ -353,8 +353,14 @@ int64_t base64_size(std::string_view s) {
     return int64_t(s.size() / 4 * 3 - pad);
 }
 
-// Decodes text that base64_size accepted; false if a character is outside the alphabet.
+// Decodes text that base64_size accepted into out (or, out NULL, only checks it); false if
+// a character is outside the alphabet.
 bool base64_decode(std::string_view s, uint8_t *out) {
+    if (!out) {
+        uint8_t bad = 0;
+        for (size_t i = 0; i < s.size() - (s.size() / 4 * 3 - size_t(base64_size(s))); ++i) bad |= kBase64.value[uint8_t(s[i])];
+        return !(bad & 0x80);
+    }
     const size_t n = s.size();
     const size_t padding = n >= 1 && s[n - 1] == '=' ? (n >= 2 && s[n - 2] == '=' ? 2 : 1) : 0;
     const uint8_t *in = reinterpret_cast<const uint8_t *>(s.data());
@@ -537,36 +543,27 @@ class Reader {
     throw Invalid("scene: invalid JSON at line " + std::to_string(line) + " column " + std::to_string(column) + ": " + what);
 }
 
+bool is_integer_literal(std::string_view t) { return t.find_first_of(".eE") == std::string_view::npos; }
+
+// simdjson's get_double, which rounds any literal right (its get_number does not, for a long
+// mantissa with an exponent); "-0" is the integer 0, as Python's json has it.
 Number Reader::read_number(od::value &v) {
     Number n;
-    od::number parsed;
-    error_code e = v.get_number().get(parsed);
-    if (!e) {
-        switch (parsed.get_number_type()) {
-            case od::number_type::signed_integer:
-                n.integer = n.exact = true;
-                n.whole = parsed.get_int64();
-                n.value = double(n.whole);
-                break;
-            case od::number_type::unsigned_integer:
-                n.integer = true;
-                n.value = double(parsed.get_uint64());
-                n.token = trimmed(v.raw_json_token());
-                break;
-            default:
-                n.value = parsed.get_double();
-        }
+    n.token = trimmed(v.raw_json_token());
+    n.integer = is_integer_literal(n.token);
+    if (n.integer && !v.get_int64().get(n.whole)) {
+        n.exact = true;
+        n.value = double(n.whole);
         return n;
     }
-    if (e != simdjson::NUMBER_ERROR) syntax(e);
-    // An integer beyond 64 bits, or a literal beyond a double's range.
-    n.token = trimmed(v.raw_json_token());
-    if (!is_json_number(n.token)) syntax(e);
-    n.integer = n.token.find_first_of(".eE") == std::string_view::npos;
+    error_code e = v.get_double().get(n.value);
+    if (!e) return n;
+    if (e != simdjson::NUMBER_ERROR || !is_json_number(n.token)) syntax(e);
+    // Beyond a double's range, or a literal simdjson leaves: as the shortest correctly rounded reading.
     auto r = std::from_chars(n.token.data(), n.token.data() + n.token.size(), n.value);
     if (r.ec == std::errc::result_out_of_range) {
         if (overflows(n.token)) n.finite = false;
-        else n.value = n.token[0] == '-' ? -0.0 : 0.0;
+        else n.value = n.token[0] == '-' && !n.integer ? -0.0 : 0.0;
     }
     return n;
 }
@@ -660,9 +657,10 @@ const double *Reader::list_of_vectors(od::array a, const Path &p, uint64_t &rows
         for (auto element : take(row.get_array())) {
             od::value x = take(std::move(element));
             if (c < 3) {
-                od::number n;
-                if (!x.get_number().get(n)) {  // the usual case: a number that a double or int64 holds
-                    out[3 * r + c] = n.is_double() ? n.get_double() : n.is_int64() ? double(n.get_int64()) : double(n.get_uint64());
+                double value;
+                if (!x.get_double().get(value)) {  // the usual case
+                    if (value == 0 && std::signbit(value) && is_integer_literal(trimmed(x.raw_json_token()))) value = 0;
+                    out[3 * r + c] = value;
                 } else {
                     t = type_of(x);
                     if (t != od::json_type::number) fail(p.at(r).at(c), std::string("expected a number, got ") + kind_name(t));
@@ -776,6 +774,7 @@ const void *Reader::binary(od::value v, const Path &p, bool indices, int32_t &dt
     const int64_t size = base64_size(base64);
     const Path at = p.field("base64");
     if (size < 0) fail(at, "not valid base64");
+    if (uint64_t(size) != need && !base64_decode(base64, nullptr)) fail(at, "not valid base64");
     if (uint64_t(size) != need)
         fail(at, std::to_string(size) + " bytes, but " + std::to_string(rows) + " x 3 " + dtype_name(dtype) + " need " +
                      std::to_string(need));
@@ -1312,7 +1311,8 @@ class ReaderLease {
     }
     ~ReaderLease() {
         if (!ws_) return;
-        if (memory_->capacity + memory_->parser.capacity() * 8 <= ws_->max_bytes) ws_->reader = std::move(memory_);
+        // the parser holds about 5 bytes (indexes, strings) per byte of the text it was sized for
+        if (memory_->capacity + memory_->parser.capacity() * 5 <= ws_->max_bytes) ws_->reader = std::move(memory_);
         ws_->busy = false;
     }
     ReaderLease(const ReaderLease &) = delete;

@@ -333,7 +333,7 @@ def peak():  # bytes of the process's peak resident memory
     with open("/proc/self/status") as f:
         return next(int(line.split()[1]) for line in f if line.startswith("VmHWM:")) * 1024
 body = open(sys.argv[1], "rb").read()
-zraster.load(b'{"width": 8, "height": 8}' + b" " * (1 << 16))  # the fast path's first use, untimed
+zraster.load(b'{"width": 8, "height": 8}')  # the reader's first use, untimed
 before = peak()
 scene = zraster.load(body)
 print(peak() - before)
@@ -376,7 +376,7 @@ def stages(body: bytes) -> dict:
     runs = []
     for _ in range(5):
         scene, parse = timed(lambda: zraster.load(body))
-        _, pack = timed(lambda: _pack(scene, [], 0, None))
+        _, pack = timed(lambda: _pack(scene, 0, None))
         result = zraster.render_result(scene)
         _, encode = timed(lambda: zraster.encode(result.image, "png"))
         s = result.stats
@@ -390,7 +390,7 @@ def stages(body: bytes) -> dict:
     tracemalloc.start()
     encode_mb = traced(lambda: zraster.encode(result.image, "png"))
     tracemalloc.stop()
-    return {"parse + validate": (parse, parse_mb), "the binding: the scene into the core's structs": (pack, None),
+    return {"parse + validate (zr_read)": (parse, parse_mb), "the binding: the scene's zr_scene copied": (pack, None),
             "transform": (setup, None),
             "cull, clip, setup, bin": (cull, s.memory_geometry), "raster + depth": (raster, None),
             "shade": (shade, s.memory_bands), "resolve": (resolve, None), "encode PNG": (encode, encode_mb),
@@ -426,7 +426,7 @@ def post_medians(port: int, client, url: str, body: bytes, query: str, reps: int
 
 def measure(quick: bool, reps: int) -> dict:
     import httpx
-    results = {"scenes": [], "scaling": [], "simd": [], "stages": [], "end_to_end": []}
+    results = {"scenes": [], "scaling": [], "simd": [], "stages": [], "end_to_end": [], "reading": []}
     from bench.server import start_server
     proc, url = start_server("--max-side", "4096", "--max-triangles", "2000000", "--max-body-bytes", str(1 << 30))
     # Kept-alive connections, as a real client would use. The standard library's client
@@ -491,6 +491,24 @@ def measure(quick: bool, reps: int) -> dict:
         results["end_to_end"].append({"scene": name, "body": "primitives", "bytes": len(body), "core": z,
                                       "post_render": post, "post_render_httpx": post_httpx})
         results["stages"].append({"scene": name, "body": "primitives", "stages": stages(body)})
+        # Objects the bench does not choose to share: each its own inline mesh and material.
+        name, wall = ("100 cubes, each its own inline mesh", cubes(10, 320, 180)) if quick else \
+            ("3,025 cubes, each its own inline mesh and material (36k triangles, 1920x1080)", cubes(55, 1920, 1080))
+        wall = as_meshes(wall, world=True)
+        scene = zraster.load(wall)
+        zraster.render(scene)
+        z = _median(lambda: zraster.render(scene), reps)
+        for form, binary in (("JSON lists", False), ("base64 arrays", True)):
+            body = json.dumps(_jsonable(wall, binary)).encode()
+            post, post_httpx = post_medians(port, client, url, body, "", reps)
+            results["end_to_end"].append({"scene": name, "body": form, "bytes": len(body), "core": z,
+                                          "post_render": post, "post_render_httpx": post_httpx})
+            if not binary:
+                results["reading"].append({"what": f"{name}: zraster.load of its JSON text",
+                                           "seconds": _median(lambda: zraster.load(body), reps)})
+        surface = scenes(quick)[list(scenes(quick))[-1]]
+        results["reading"].append({"what": f"{list(scenes(quick))[-1]}: zraster.load of a dict holding its numpy arrays",
+                                   "seconds": _median(lambda: zraster.load(surface), reps)})
     finally:
         client.close()
         proc.terminate()
@@ -572,11 +590,12 @@ def report(r: dict) -> str:
     for s in r["end_to_end"]:
         lines.append(f"| {s['scene']} | {s['body']} | {s['bytes'] / 1e6:.1f} | {s['post_render'] * 1e3:.0f} | "
                      f"{s['post_render_httpx'] * 1e3:.0f} | {s['core'] * 1e3:.1f} | {s['post_render'] / s['core']:.2f} |")
+    lines += ["", "Reading a scene in process, medians of --reps loads:", "", "| what | ms |", "| --- | ---: |"]
+    lines += [f"| {s['what']} | {s['seconds'] * 1e3:.1f} |" for s in r["reading"]]
     for s in r["stages"]:
         lines += ["", f"Stages of {s['scene']}, sent as {s['body']} (in process, medians of 5 renders; memory of parse + validate: "
                       "how much loading the body raises a fresh process's peak resident memory, the scene's arrays "
-                      "included (the fast JSON path reserves 8 bytes per 2 bytes of text and touches only what the "
-                      "values fill); of encoding: what tracemalloc sees Python allocate, not OpenImageIO's own buffers):", "",
+                      "and the reader's parser included; of encoding: what tracemalloc sees Python allocate, not OpenImageIO's own buffers):", "",
                   "| stage | ms | memory MB |", "| --- | ---: | ---: |"]
         lines += [f"| {stage} | {sec * 1e3:.1f} | {_mb(mem)} |" for stage, (sec, mem) in s["stages"].items()]
     lines += ["", f"Peak resident memory of the benchmark process: {r['peak_rss_mb']:.0f} MB.",

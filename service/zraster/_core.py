@@ -83,7 +83,7 @@ def check(status: int, err) -> None:
 # takes an idle one or makes one, and gives it back; at most _IDLE wait, each keeping at
 # most _KEPT_BYTES.
 _IDLE = 2
-_KEPT_BYTES = 256 << 20
+_KEPT_BYTES = 384 << 20
 _idle: list = []
 _idle_lock = allocate_lock()
 

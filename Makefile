@@ -16,11 +16,16 @@ test: deps core-test pytest sanitize fuzz-slice
 
 deps: $(VENV)/.installed
 
+# Each step says what it does first: a fresh install takes a few minutes, mostly building the core.
 $(VENV)/.installed: $(SOURCES)
+	@echo "deps 1/4: Debian packages (compilers, CMake, GLM, Chromium; apt only installs what is missing)"
 	scripts/install-system-deps.sh
+	@echo "deps 2/4: the Python environment in $(VENV)"
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q ".[test]"
+	@echo "deps 3/4: zraster and its Python dependencies: compiling the C++ core takes a minute or two"
+	$(PY) -m pip install ".[test]"
+	@echo "deps 4/4: installed; zraster $$($(PY) -c 'import zraster; print(zraster.__version__)') is ready in $(VENV)"
 	touch $@
 
 core-test:
@@ -62,17 +67,19 @@ stress: deps
 openapi: deps
 	$(PY) -m zraster.openapi > openapi/openapi.json
 
+# Benchmarks write their reports to build/; `make bench OUT=docs` updates the tracked ones in docs/.
+OUT ?= build
 bench: deps
-	$(PY) -m bench.accuracy --out docs
+	$(PY) -m bench.accuracy --out $(OUT)
 	$(PY) -m bench.color_speed
 
 load: deps
-	$(PY) -m bench.load --out docs
+	$(PY) -m bench.load --out $(OUT)
 
 bench-speed: deps
 	scripts/install-system-deps.sh speed
 	$(PY) -m pip install -q ".[speed]"
-	$(PY) -m bench.speed --out docs
+	$(PY) -m bench.speed --out $(OUT)
 
 clean:
 	rm -rf build $(VENV)

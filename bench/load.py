@@ -7,7 +7,8 @@ connection, send a mix of small renders, heavy renders and conversions until SEC
 REQUESTS are sent. It prints throughput, p50/p95/p99 latency per kind, every non-200 answer
 (there must be none), how busy the server kept the cores (its CPU seconds per wall second,
 out of the machine's cores) and its memory. Then it checks memory over many renders: RSS after
-the first 100 renders against RSS after RENDERS (default 5000) varied ones.
+the first 100 renders against RSS after RENDERS (default 5000) varied ones. It writes DIR/service.md
+(DIR: build by default, --out docs for the tracked one).
 """
 
 from __future__ import annotations
@@ -125,7 +126,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--seconds", type=float, default=20)
     p.add_argument("--requests", type=int, default=4000)
     p.add_argument("--renders", type=int, default=5000, help="renders for the memory check")
-    p.add_argument("--out", type=Path, help="write DIR/service.md")
+    p.add_argument("--out", type=Path, default=Path("build"),
+                   help="write DIR/service.md (default build/; docs updates the tracked one)")
     args = p.parse_args(argv)
     proc, url = start_server()
     try:
@@ -149,13 +151,13 @@ def main(argv: list[str]) -> int:
         lines.append(f"failure: {f}")
     text = "\n".join(lines)
     print(text)
-    if args.out:
-        cmd = "python -m bench.load " + " ".join(argv)
-        (args.out / "service.md").write_text(
-            f"# The service under load\n\nMade by `{cmd}` on the project's 2-core machine: the real uvicorn server "
-            "on loopback, clients with kept-alive connections in one process beside it. Small renders are "
-            "32-96 px primitives, heavy ones 640x480 spheres at 4 or 16 samples, conversions 1 to 1000 colors.\n\n"
-            f"{text}\n")
+    cmd = "python -m bench.load " + " ".join(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "service.md").write_text(
+        f"# The service under load\n\nMade by `{cmd}` on the project's 2-core machine: the real uvicorn server "
+        "on loopback, clients with kept-alive connections in one process beside it. Small renders are "
+        "32-96 px primitives, heavy ones 640x480 spheres at 4 or 16 samples, conversions 1 to 1000 colors.\n\n"
+        f"{text}\n")
     return 1 if r["failures"] or growth > 0.05 else 0
 
 

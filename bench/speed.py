@@ -10,7 +10,7 @@ included), repeats, and prints medians and ratios. Then: a cold first frame of e
 fresh process; 1 against 2 threads; each SIMD path; time and memory per stage; POST
 /render end to end over real HTTP, with the scene as sent by a client (primitives, JSON
 lists, base64 arrays); PNG levels at 1080p; an empty 1080p frame against a memset. With
---out it writes DIR/performance.md and DIR/images/speed.png (log-log).
+--out DIR it writes DIR/performance.md and DIR/images/speed.png (log-log): build/ by default, docs/ for the tracked ones.
 """
 
 from __future__ import annotations
@@ -617,30 +617,30 @@ def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.speed")
     p.add_argument("--quick", action="store_true")
     p.add_argument("--reps", type=int, default=7)
-    p.add_argument("--out", type=Path)
+    p.add_argument("--out", type=Path, default=Path("build"),
+                   help="write DIR/performance.md and DIR/images/speed.png (default build/; docs updates the tracked ones)")
     args = p.parse_args(argv)
     r = measure(args.quick, args.reps)
     text = report(r)
     print(text)
-    if args.out:
-        plot(r, args.out / "images" / "speed.png")
-        cmd = "python -m bench.speed" + (" --quick" if args.quick else "") + f" --reps {args.reps} --out {args.out}"
-        (args.out / "performance.md").write_text(
-            f"# Performance: zraster against llvmpipe\n\nMade by `{cmd}` on the project's 2-core machine, both "
-            "renderers in one run, alternating; medians. Absolute times drift on shared machines: read the ratios.\n"
-            "llvmpipe draws the same world-space triangles with back-face culling and a GLSL shader of the scene "
-            "format's Blinn-Phong lighting into a float color + depth framebuffer, readback included; zraster renders "
-            "the loaded Scene to 8-bit RGB on all cores. 'mean abs diff' compares the two images (linear, clamped) "
-            "as a check that both drew the same thing. A cold start is a fresh process with Python and numpy up and "
-            "the scene in memory as arrays (zraster: its document, primitives as they are and meshes as numpy arrays, "
-            "as a caller of the Python bindings holds them; llvmpipe: its world-space vertex arrays), timed from "
-            "importing the renderer to the first frame; 'zraster cold from base64' starts from the document with "
-            "its mesh arrays in base64 instead, and so also decodes them. Every process "
-            "runs with OPENBLAS_NUM_THREADS=1: "
-            "without it numpy's OpenBLAS pool spins for ~0.1 s after numpy starts, on the cores a first render "
-            "needs (a fresh 400k render took 75 ms instead of 60).\n\n"
-            f"![time against triangles and pixels](images/speed.png)\n\n{text}\n")
-        print(f"wrote {args.out / 'performance.md'}")
+    plot(r, args.out / "images" / "speed.png")
+    cmd = "python -m bench.speed" + (" --quick" if args.quick else "") + f" --reps {args.reps} --out {args.out}"
+    (args.out / "performance.md").write_text(
+        f"# Performance: zraster against llvmpipe\n\nMade by `{cmd}` on the project's 2-core machine, both "
+        "renderers in one run, alternating; medians. Absolute times drift on shared machines: read the ratios.\n"
+        "llvmpipe draws the same world-space triangles with back-face culling and a GLSL shader of the scene "
+        "format's Blinn-Phong lighting into a float color + depth framebuffer, readback included; zraster renders "
+        "the loaded Scene to 8-bit RGB on all cores. 'mean abs diff' compares the two images (linear, clamped) "
+        "as a check that both drew the same thing. A cold start is a fresh process with Python and numpy up and "
+        "the scene in memory as arrays (zraster: its document, primitives as they are and meshes as numpy arrays, "
+        "as a caller of the Python bindings holds them; llvmpipe: its world-space vertex arrays), timed from "
+        "importing the renderer to the first frame; 'zraster cold from base64' starts from the document with "
+        "its mesh arrays in base64 instead, and so also decodes them. Every process "
+        "runs with OPENBLAS_NUM_THREADS=1: "
+        "without it numpy's OpenBLAS pool spins for ~0.1 s after numpy starts, on the cores a first render "
+        "needs (a fresh 400k render took 75 ms instead of 60).\n\n"
+        f"![time against triangles and pixels](images/speed.png)\n\n{text}\n")
+    print(f"wrote {args.out / 'performance.md'}")
     return 0
 
 

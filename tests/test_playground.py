@@ -11,8 +11,8 @@ import math
 import os
 import shutil
 from pathlib import Path
+from urllib.parse import unquote
 
-import httpx
 import numpy as np
 import pytest
 
@@ -107,7 +107,7 @@ def shown_image(browser) -> np.ndarray:
     return zraster.decode(shown_bytes(browser))
 
 
-def test_before_the_first_image_there_is_no_broken_image_and_the_favicon_is_served(server, browser):
+def test_before_the_first_image_there_is_no_broken_image_and_there_is_a_favicon(server, browser):
     browser.execute_cdp_cmd("Network.enable", {})
     browser.execute_cdp_cmd("Network.setBlockedURLs", {"urls": ["*/render*"]})  # no image can come
     browser.get(server + "/")
@@ -118,9 +118,12 @@ def test_before_the_first_image_there_is_no_broken_image_and_the_favicon_is_serv
     assert not image.is_displayed()  # an <img> without a source shows nothing, not a broken icon
     assert "the server did not answer" in by_id(browser, "render-error").text
     icon = browser.execute_script("return document.querySelector('link[rel=icon]').href")
-    answer = httpx.get(icon)
-    assert answer.status_code == 200 and answer.headers["content-type"] == "image/svg+xml"
-    assert answer.text.lstrip().startswith("<svg")
+    assert icon.startswith("data:image/svg+xml,")  # in the page: no request for /favicon.ico, no 404
+    svg = unquote(icon.split(",", 1)[1])
+    assert svg.startswith("<svg") and svg.endswith("</svg>")
+    assert browser.execute_async_script(  # and the browser draws it
+        "const done = arguments[1], img = new Image(); img.onload = () => done(img.naturalWidth > 0);"
+        "img.onerror = () => done(false); img.src = arguments[0];", icon)
 
 
 def test_the_first_example_is_shown_with_its_statistics_in_words(server, browser, tmp_path):

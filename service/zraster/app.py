@@ -444,7 +444,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.get("/static/{name}", include_in_schema=False)
     def static_file(name: str) -> Response:
-        media = {"app.js": "text/javascript", "style.css": "text/css", "favicon.svg": "image/svg+xml"}.get(name)
+        media = {"app.js": "text/javascript", "style.css": "text/css"}.get(name)
         if media is None:  # only the page's own files, never a path from the request
             return _error(404, "not_found", f"no static file {name!r}")
         return Response((static / name).read_bytes(), media_type=media)

@@ -638,7 +638,7 @@ def main(argv: list[str]) -> int:
         "its mesh arrays in base64 instead, and so also decodes them. Every process "
         "runs with OPENBLAS_NUM_THREADS=1: "
         "without it numpy's OpenBLAS pool spins for ~0.1 s after numpy starts, on the cores a first render "
-        "needs (a fresh 400k render took 75 ms instead of 60).\n\n"
+        "needs.\n\n"
         f"![time against triangles and pixels](images/speed.png)\n\n{text}\n")
     print(f"wrote {args.out / 'performance.md'}")
     return 0

@@ -78,23 +78,27 @@ function compact(value) {
   return typeof value === "number" ? short(value) : JSON.stringify(value);
 }
 
-// Indented JSON whose short parts (number lists, small objects) stay on one line.
-function pretty(value, indent = "") {
+// Indented JSON whose short parts (number lists, small objects) stay on one line of the editor;
+// lead is what precedes the value on its line after the indent (a member's key).
+function pretty(value, indent = "", lead = 0) {
   const one = compact(value);
-  if (one.length + indent.length <= 62 || !value || typeof value !== "object") return one;
+  if (one.length + indent.length + lead <= 64 || !value || typeof value !== "object") return one;
   const inner = indent + "  ";
   if (Array.isArray(value)) return `[\n${value.map((v) => inner + pretty(v, inner)).join(",\n")}\n${indent}]`;
-  const members = Object.entries(value).map(([k, v]) => `${inner}${JSON.stringify(k)}: ${pretty(v, inner)}`);
+  const members = Object.entries(value).map(([k, v]) => {
+    const key = `${JSON.stringify(k)}: `;
+    return `${inner}${key}${pretty(v, inner, key.length)}`;
+  });
   return `{\n${members.join(",\n")}\n${indent}}`;
 }
 
 // The text with a top-level member's value replaced (or the member added first).
 function withMember(text, key, value) {
   const at = locate(text, [key]);
-  if (at.matched === 1) return text.slice(0, at.valueStart) + pretty(value, "  ") + text.slice(at.end);
+  if (at.matched === 1) return text.slice(0, at.valueStart) + pretty(value, "  ", key.length + 4) + text.slice(at.end);
   const open = text.indexOf("{") + 1;
   const empty = /^\s*}/.test(text.slice(open));
-  return `${text.slice(0, open)}\n  ${JSON.stringify(key)}: ${pretty(value, "  ")}${empty ? "\n" : ","}${text.slice(open)}`;
+  return `${text.slice(0, open)}\n  ${JSON.stringify(key)}: ${pretty(value, "  ", key.length + 4)}${empty ? "\n" : ","}${text.slice(open)}`;
 }
 
 // ---- the editor and its error mark ----------------------------------------------------------
@@ -247,11 +251,10 @@ function statsWords(s, doc) {
   if (s.objects_outside) parts.push(`${count(s.objects_outside)} whole objects outside`);
   if (s.triangles_clipped) parts.push(`${count(s.triangles_clipped)} clipped at the near plane`);
   if (s.triangles_edge_on) parts.push(`${count(s.triangles_edge_on)} edge-on`);
-  const samples = `${count(s.samples_shaded)} samples shaded, of ${count(s.fragments_tested)} fragments depth-tested`
-    + ` (${count(s.fragments_passed)} nearer than what was there)`;
-  const lights = `${count(s.lighting_evaluations)} lightings by ${count(s.lights_expanded)} light`
+  const depth = `${count(s.fragments_tested)} fragments depth-tested, ${count(s.fragments_passed)} passed`;
+  const shaded = `${count(s.samples_shaded)} samples shaded by ${count(s.lights_expanded)} light`
     + `${s.lights_expanded === 1 ? "" : "s"} (${s.simd})`;
-  return `${parts.join(", ")}. ${samples}; ${lights}.`;
+  return `${parts.join(", ")}. ${depth}; ${shaded}.`;
 }
 
 function stageTimes(header) {
@@ -266,8 +269,9 @@ function stageTimes(header) {
 function showStats(response, blob, roundTripMs) {
   const stats = JSON.parse(response.headers.get("X-Zraster-Stats"));
   const doc = (() => { try { return JSON.parse(view.text); } catch { return null; } })();
-  const size = doc ? `${doc.width ?? 512}×${doc.height ?? 512}` : "";
-  $("stats-words").textContent = `${statsWords(stats, doc)} ${size}, ${(blob.size / 1024).toFixed(0)} KiB.`;
+  const samples = (doc && doc.render && doc.render.samples) || 1;
+  const size = doc ? `${doc.width ?? 512}×${doc.height ?? 512}, ${samples} sample${samples === 1 ? "" : "s"} a pixel, ` : "";
+  $("stats-words").textContent = `${statsWords(stats, doc)} ${size}${(blob.size / 1024).toFixed(0)} KiB of PNG.`;
   const stages = stageTimes(response.headers.get("Server-Timing"));
   const total = stages.reduce((t, s) => t + s.ms, 0) || 1;
   $("stage-bar").replaceChildren(...stages.map((s) => {

@@ -24,7 +24,8 @@ $(VENV)/.installed: $(SOURCES)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	@echo "deps 3/4: zraster and its Python dependencies: compiling the C++ core takes a minute or two"
-	$(PY) -m pip install ".[test]"
+	@echo '$(PY) -m pip install ".[test]"'
+	@bash -o pipefail -c '$(PY) -m pip install ".[test]" | { grep -v "^Requirement already satisfied" || true; }'
 	@echo "deps 4/4: installed; zraster $$($(PY) -c 'import zraster; print(zraster.__version__)') is ready in $(VENV)"
 	touch $@
 

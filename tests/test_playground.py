@@ -145,6 +145,7 @@ def test_the_first_example_is_shown_with_its_statistics_in_words(server, browser
 
 def test_a_two_second_drag_orbits_the_camera_and_shows_new_images_as_it_goes(server, browser, tmp_path):
     from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.keys import Keys
 
     open_page(server, browser)
     before = editor_scene(browser)["camera"]
@@ -176,6 +177,12 @@ def test_a_two_second_drag_orbits_the_camera_and_shows_new_images_as_it_goes(ser
     zoomed = editor_scene(browser)["camera"]
     assert distance(zoomed) == pytest.approx(distance(after) * math.exp(-0.3), rel=1e-3)
     np.testing.assert_array_equal(shown_image(browser), zraster.render(editor_scene(browser)))
+
+    shown = frames(browser)  # and the keyboard: an arrow turns the camera, the distance stays
+    by_id(browser, "viewer").send_keys(Keys.ARROW_LEFT)
+    wait(browser, lambda: frames(browser) > shown and settled(browser))
+    turned = editor_scene(browser)["camera"]
+    assert turned["eye"] != zoomed["eye"] and distance(turned) == pytest.approx(distance(zoomed), rel=1e-3)
 
 
 def test_an_error_marks_its_field_in_the_editor_and_greys_the_stale_image(server, browser, tmp_path):

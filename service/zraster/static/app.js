@@ -350,6 +350,19 @@ function moveDrag(event) {
   writeCamera(drag.doc, c);
 }
 
+// The keyboard orbits too: arrows turn the camera, + and - zoom.
+const KEYS = {ArrowLeft: [0.1, 0], ArrowRight: [-0.1, 0], ArrowUp: [0, -0.1], ArrowDown: [0, 0.1]};
+function orbitByKey(event) {
+  if (event.key === "+" || event.key === "-") return zoomBy(event.key === "+" ? 0.9 : 1 / 0.9);
+  const turn = KEYS[event.key];
+  const doc = turn && sceneDoc();
+  if (!doc) return;
+  event.preventDefault();
+  const camera = cameraOf(doc);
+  camera.eye = orbitEye(camera.eye, camera.target, camera.up, ...turn);
+  writeCamera(doc, camera);
+}
+
 function endDrag() {
   drag.doc = null;
   $("viewer").classList.remove("dragging");
@@ -357,9 +370,13 @@ function endDrag() {
 
 function zoom(event) {
   event.preventDefault();
+  zoomBy(Math.exp(Math.max(-3, Math.min(3, event.deltaY * 0.0015))));
+}
+
+function zoomBy(factor) {
   const doc = sceneDoc();
   if (!doc) return;
-  const camera = cameraOf(doc), factor = Math.exp(Math.max(-3, Math.min(3, event.deltaY * 0.0015)));
+  const camera = cameraOf(doc);
   if (camera.projection === "orthographic") {
     camera.ortho_height = (camera.ortho_height ?? 2) * factor;
   } else {
@@ -513,6 +530,7 @@ $("viewer").addEventListener("pointermove", moveDrag);
 $("viewer").addEventListener("pointerup", endDrag);
 $("viewer").addEventListener("pointercancel", endDrag);
 $("viewer").addEventListener("wheel", zoom, {passive: false});
+$("viewer").addEventListener("keydown", orbitByKey);
 options($("from"), SOURCES, "rgb");
 options($("to"), TARGETS, "yiq");
 $("convert").addEventListener("click", convert);

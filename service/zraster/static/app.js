@@ -195,7 +195,7 @@ async function renderOnce() {
     return;
   }
   if (!response.ok) {
-    view.showing = view.showing.then(() => showProblem(response));
+    view.showing = view.showing.then(() => showProblem(response, text));
     return;
   }
   const blob = await response.blob();
@@ -214,7 +214,6 @@ async function show(blob, text) {
   Object.assign(view, {url, blob, text});
   view.frames++;
   image.dataset.frames = view.frames;
-  image.dataset.rendered = $("example").value;
   image.classList.remove("stale");
   $("viewer").classList.remove("stale");
   $("placeholder").hidden = true;
@@ -223,12 +222,11 @@ async function show(blob, text) {
   view.shownAt = [...view.shownAt.slice(-9), performance.now()];
 }
 
-async function showProblem(response) {
+async function showProblem(response, text) {
   let problem;
   try { problem = await response.json(); } catch { problem = {message: response.statusText}; }
   showError(`${response.status}: ${problem.message}`);
-  if (view.dirty) return;  // a newer scene is on its way: mark nothing in a text that changed
-  markError(problem);
+  if (editor.value === text) markError(problem);  // in a text edited since, the place would be wrong
 }
 
 function showError(message) {
@@ -315,7 +313,7 @@ function orbitEye(eye, target, up, yaw, pitch) {
   return add(target, add(scale(u, r * Math.cos(polar)), scale(turned, r * Math.sin(polar))));
 }
 
-const drag = {doc: null, eye: null, x: 0, y: 0};
+const drag = {doc: null, camera: null, x: 0, y: 0};
 
 function cameraOf(doc) {
   const camera = {...(doc.camera || {})};
@@ -408,11 +406,11 @@ function setRenderOption(event) {
 }
 
 async function download() {
-  const format = $("format").value, aov = $("aov").value;
+  const format = $("format").value, aov = $("aov").value, text = editor.value;
   let blob = view.blob;
-  if (format !== "png" || view.text !== editor.value || !blob) {
-    const response = await renderRequest(editor.value, {aov, format});
-    if (!response.ok) return showProblem(response);
+  if (format !== "png" || view.text !== text || !blob) {
+    const response = await renderRequest(text, {aov, format});
+    if (!response.ok) return showProblem(response, text);
     blob = await response.blob();
   }
   const link = $("download-link");

@@ -13,6 +13,7 @@ import shutil
 from pathlib import Path
 from urllib.parse import unquote
 
+import httpx
 import numpy as np
 import pytest
 
@@ -105,6 +106,16 @@ def shown_bytes(browser, element="image", attribute="src") -> bytes:
 
 def shown_image(browser) -> np.ndarray:
     return zraster.decode(shown_bytes(browser))
+
+
+def stretched_depth(server, scene) -> np.ndarray:
+    """What the page shows of ?aov=depth: nearest surface 0, farthest 224, nothing drawn 255."""
+    answer = httpx.post(server + "/render?aov=depth", content=json.dumps(scene), headers={"Content-Type": "application/json"})
+    depth = zraster.decode(answer.content).astype(np.float64).reshape(scene["height"], scene["width"])
+    drawn = depth < 65535
+    near, far = depth[drawn].min(), depth[drawn].max()
+    gray = np.where(drawn, np.floor((depth - near) * 224 / (far - near) + 0.5), 255).astype(np.uint8)
+    return np.repeat(gray[..., None], 3, axis=2)
 
 
 def test_before_the_first_image_there_is_no_broken_image_and_there_is_a_favicon(server, browser):
@@ -232,6 +243,12 @@ def test_the_controls_write_the_scene_and_choose_what_is_shown_and_downloaded(se
     wait(browser, lambda: frames(browser) > shown and settled(browser))
     np.testing.assert_array_equal(shown_image(browser), zraster.render_result(scene, debug_faces=True).image)
 
+    shown = frames(browser)  # depth: the server's 16-bit buffer, stretched from the nearest surface to the farthest
+    Select(by_id(browser, "aov")).select_by_value("depth")
+    wait(browser, lambda: frames(browser) > shown and settled(browser))
+    assert "Depth: black at the nearest surface" in by_id(browser, "aov-note").text
+    np.testing.assert_array_equal(shown_image(browser)[..., :3], stretched_depth(server, scene))
+
     Select(by_id(browser, "aov")).select_by_value("color")
     wait(browser, lambda: settled(browser))
     Select(by_id(browser, "format")).select_by_value("exr")
@@ -244,15 +261,29 @@ def test_the_controls_write_the_scene_and_choose_what_is_shown_and_downloaded(se
     np.testing.assert_allclose(linear, zraster.render_result(scene, linear=True).linear, atol=1e-6)
 
 
-def test_an_uploaded_mesh_file_is_added_to_the_scene_and_sent_with_it(server, browser):
+def test_an_uploaded_mesh_file_is_added_to_the_scene_and_sent_with_it(server, browser, tmp_path):
     open_page(server, browser, "shading_phong")
     shown = frames(browser)
     by_id(browser, "mesh-file").send_keys(str(EXAMPLES / "ball.obj"))
     wait(browser, lambda: frames(browser) > shown and settled(browser))
-    scene = editor_scene(browser)
-    assert scene["objects"][-1]["mesh"] == {"file": "ball.obj"}
+    ball = {"ball.obj": (EXAMPLES / "ball.obj").read_bytes()}
+    scene = editor_scene(browser)  # the example was not edited: the mesh is seen alone, in its light
+    assert [o["mesh"] for o in scene["objects"]] == [{"file": "ball.obj"}]
+    assert scene["lights"] == json.loads((EXAMPLES / "shading_phong.json").read_text())["lights"]
     assert "ball.obj" in by_id(browser, "files").text
-    np.testing.assert_array_equal(shown_image(browser), zraster.render(zraster.load(scene, files={"ball.obj": (EXAMPLES / "ball.obj").read_bytes()})))
+    np.testing.assert_array_equal(shown_image(browser), zraster.render(zraster.load(scene, files=ball)))
+
+    scene["objects"][0]["transform"] = {"translate": [-1.2, 0, 0]}  # an edited scene keeps its objects
+    set_editor(browser, json.dumps(scene, indent=2))
+    wait(browser, lambda: settled(browser))
+    shown = frames(browser)
+    (tmp_path / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    by_id(browser, "mesh-file").send_keys(str(tmp_path / "tri.obj"))
+    wait(browser, lambda: frames(browser) > shown and settled(browser))
+    scene = editor_scene(browser)
+    assert [o["mesh"] for o in scene["objects"]] == [{"file": "ball.obj"}, {"file": "tri.obj"}]
+    both = {**ball, "tri.obj": (tmp_path / "tri.obj").read_bytes()}
+    np.testing.assert_array_equal(shown_image(browser), zraster.render(zraster.load(scene, files=both)))
 
 
 def test_the_color_converter_shows_a_swatch_and_says_when_a_color_is_outside_srgb(server, browser, tmp_path):

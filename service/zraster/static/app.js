@@ -11,6 +11,12 @@ const COMPONENTS = {rgb: "R G B", srgb: "R′ G′ B′", xyz: "X Y Z", xyy: "x 
 const RENDER_DEFAULTS = {shading: "phong", specular: "blinn", cull: "back", samples: 1, encoding: "linear", depth: "plane"};
 const CAMERA_DEFAULTS = {eye: [0, 0, 5], target: [0, 0, 0], up: [0, 1, 0]};
 const EXTENSIONS = {png: "png", exr: "exr", tiff: "tif"};
+const AOV_NOTES = {
+  color: "",
+  depth: "Depth: black at the nearest surface, light grey at the farthest, white where nothing was drawn "
+       + "(stretched to be seen; Download saves the 16-bit PNG, 0 at near and 65535 at far, or float EXR).",
+  faces: "Faces: green where the cull mode keeps a face, red where it culls it.",
+};
 
 // ---- JSON text: where a path is, and writing values compactly ------------------------------
 
@@ -151,6 +157,7 @@ function setScene(text) {
 
 const view = {inFlight: false, dirty: false, frames: 0, url: null, blob: null, shownAt: [], showing: Promise.resolve()};
 const files = new Map();  // mesh file name -> File, sent as multipart parts
+let exampleText = "";  // the example as loaded, to tell whether it was edited
 
 function requestRender() {
   view.dirty = true;
@@ -185,11 +192,11 @@ function renderRequest(text, query) {
 
 // The next request leaves as soon as an image has arrived; images are decoded and shown in order meanwhile.
 async function renderOnce() {
-  const text = editor.value;
+  const text = editor.value, aov = $("aov").value;
   const sent = performance.now();
   let response;
   try {
-    response = await renderRequest(text, {aov: $("aov").value});
+    response = await renderRequest(text, {aov});
   } catch (e) {
     view.showing = view.showing.then(() => showError(`the server did not answer: ${e.message}`));
     return;
@@ -200,11 +207,14 @@ async function renderOnce() {
   }
   const blob = await response.blob();
   const roundTrip = performance.now() - sent;
-  view.showing = view.showing.then(() => show(blob, text)).then(() => showStats(response, blob, roundTrip));
+  const shown = aov === "depth" ? depthForDisplay(blob) : blob;
+  view.showing = view.showing.then(async () => show(blob, await shown, text)).then(() => showStats(response, blob, roundTrip))
+    .catch((e) => showError(`the image could not be shown: ${e.message}`));
 }
 
-async function show(blob, text) {
-  const url = URL.createObjectURL(blob);
+// blob: the image as the server sent it (what Download saves); shown: what the page displays of it.
+async function show(blob, shown, text) {
+  const url = URL.createObjectURL(shown);
   const next = new Image();
   next.src = url;
   try { await next.decode(); } catch { URL.revokeObjectURL(url); return; }
@@ -233,6 +243,64 @@ function showError(message) {
   $("render-error").textContent = message;
   $("image").classList.add("stale");
   $("viewer").classList.add("stale");
+}
+
+// ---- the depth buffer, stretched for the eye ---------------------------------------------------
+
+// The 16-bit gray PNG of ?aov=depth as numbers: 0 at near, 65535 at far and where nothing was drawn.
+async function depthValues(blob) {
+  const bytes = new Uint8Array(await blob.arrayBuffer()), data = new DataView(bytes.buffer);
+  const chunks = [];
+  let width = 0, height = 0;
+  for (let at = 8; at < bytes.length; at += 12 + data.getUint32(at)) {
+    const type = String.fromCharCode(...bytes.subarray(at + 4, at + 8)), body = bytes.subarray(at + 8, at + 8 + data.getUint32(at));
+    if (type === "IHDR") {
+      [width, height] = [data.getUint32(at + 8), data.getUint32(at + 12)];
+      if (body[8] !== 16 || body[9] !== 0 || body[12] !== 0) throw new Error("not a 16-bit gray PNG");
+    } else if (type === "IDAT") chunks.push(body);
+  }
+  const inflated = new Blob(chunks).stream().pipeThrough(new DecompressionStream("deflate"));
+  const rows = new Uint8Array(await new Response(inflated).arrayBuffer());
+  const stride = 2 * width, out = new Uint8Array(stride * height);
+  for (let y = 0; y < height; y++) unfilter(rows, y * (stride + 1), out, y * stride, stride, y > 0);
+  const depth = new Uint16Array(width * height);
+  for (let i = 0; i < depth.length; i++) depth[i] = (out[2 * i] << 8) | out[2 * i + 1];
+  return {width, height, depth};
+}
+
+// One row of a PNG undone of its filter (2 bytes a pixel), after the row above it.
+function unfilter(rows, from, out, to, stride, above) {
+  const filter = rows[from];
+  for (let x = 0; x < stride; x++) {
+    const a = x >= 2 ? out[to + x - 2] : 0, b = above ? out[to + x - stride] : 0;
+    const c = x >= 2 && above ? out[to + x - stride - 2] : 0;
+    let predicted = 0;
+    if (filter === 1) predicted = a;
+    else if (filter === 2) predicted = b;
+    else if (filter === 3) predicted = (a + b) >> 1;
+    else if (filter === 4) {
+      const p = a + b - c, pa = Math.abs(p - a), pb = Math.abs(p - b), pc = Math.abs(p - c);
+      predicted = pa <= pb && pa <= pc ? a : pb <= pc ? b : c;
+    }
+    out[to + x] = (rows[from + 1 + x] + predicted) & 255;
+  }
+}
+
+// Depth as the eye can read it: black at the nearest surface drawn, light grey (224) at the farthest,
+// white where nothing was drawn; the 16-bit buffer itself would look black for a far plane far away.
+async function depthForDisplay(blob) {
+  const {width, height, depth} = await depthValues(blob);
+  let near = 65535, far = 0;
+  for (const d of depth) if (d < 65535) { near = Math.min(near, d); far = Math.max(far, d); }
+  const pixels = new ImageData(width, height);
+  for (let i = 0; i < depth.length; i++) {
+    const d = depth[i];
+    const gray = d === 65535 ? 255 : far > near ? Math.floor(((d - near) * 224) / (far - near) + 0.5) : 0;
+    pixels.data.set([gray, gray, gray, 255], 4 * i);
+  }
+  const canvas = new OffscreenCanvas(width, height);
+  canvas.getContext("2d").putImageData(pixels, 0, 0);
+  return canvas.convertToBlob({type: "image/png"});
 }
 
 // ---- statistics in words and a bar of the stages' times -------------------------------------
@@ -284,6 +352,7 @@ function showStats(response, blob, roundTripMs) {
     item.innerHTML = `<i class="stage-${s.label}"></i>${s.label} ${s.ms.toFixed(s.ms < 10 ? 2 : 1)} ms`;
     return item;
   }), Object.assign(document.createElement("li"), {textContent: `server ${total.toFixed(1)} ms, round trip ${roundTripMs.toFixed(0)} ms`}));
+  $("aov-note").textContent = AOV_NOTES[$("aov").value];
   const times = view.shownAt;
   if (times.length >= 5 && times.at(-1) - times[0] < 3000) {
     $("rate").textContent = `${((1000 * (times.length - 1)) / (times.at(-1) - times[0])).toFixed(0)} frames/s.`;
@@ -422,8 +491,11 @@ async function download() {
 
 // ---- mesh files -------------------------------------------------------------------------------
 
+// A mesh file joins the scene as an object; in an example not edited yet it takes the example's objects'
+// place, keeping the camera and lights, so it is seen alone.
 function addMeshFiles(event) {
   const doc = sceneDoc();
+  if (doc && editor.value === exampleText) doc.objects = [];
   for (const file of event.target.files) {
     files.set(file.name, file);
     const named = JSON.stringify(file.name);
@@ -505,7 +577,11 @@ function options(select, names, chosen) {
 async function loadExamples() {
   const examples = await (await fetch("/examples")).json();
   options($("example"), Object.keys(examples), "spheres_colored_lights");
-  const show = () => { setScene(pretty(examples[$("example").value])); requestRender(); };
+  const show = () => {
+    exampleText = pretty(examples[$("example").value]);
+    setScene(exampleText);
+    requestRender();
+  };
   $("example").addEventListener("change", show);
   show();
 }

@@ -40,7 +40,7 @@ def blank(path: Path) -> bool:
     """Blank: fewer than 1% of the pixels unlike the most common one (an all-black render is blank)."""
     pixels = zraster.decode(path.read_bytes(), path.suffix[1:])
     flat = pixels.reshape(-1, pixels.shape[-1] if pixels.ndim == 3 else 1)
-    colors, counts = np.unique(flat, axis=0, return_counts=True)
+    _, counts = np.unique(flat, axis=0, return_counts=True)
     return flat.shape[0] - counts.max() < 0.01 * flat.shape[0]
 
 

@@ -1,5 +1,6 @@
 # make serve  - install everything and run the service on http://$(HOST):$(PORT)
 # make test   - install everything and run the whole test suite (core ctest + pytest)
+# make bench, make bench-speed, make load - benchmarks: their reports go to build/ (OUT=docs updates the tracked ones)
 PYTHON ?= python3
 VENV ?= .venv
 HOST ?= 127.0.0.1

@@ -73,8 +73,6 @@ def test_a_readme_example_runs_and_makes_what_it_says(lang, code, default_server
     for name in IMAGE.findall(code):
         path = tmp_path / name
         assert path.is_file(), f"{name} was not written"
-        if path.read_bytes()[:1] == b"{" and b"meshes: unknown field" in path.read_bytes():
-            pytest.skip("this build does not read scene format 1.1's named meshes yet")
         assert not blank(path), f"{name} is blank"
     images = [p for p in (tmp_path / "out").rglob("*") if p.suffix in (".png", ".exr", ".tif", ".tiff")]
     assert all(not blank(p) for p in images), [p.name for p in images if blank(p)]

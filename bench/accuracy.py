@@ -8,7 +8,7 @@ it prints the median render time and the error against the reference: a 64-sampl
 image; the depth error is the largest relative difference of the per-pixel eye depth
 from the reference's at the same sample positions. It then measures the depth
 precision: the smallest relative separation of two parallel surfaces at which the
-nearer always wins. It writes DIR/accuracy.md and DIR/images/accuracy.png (DIR: build, or --out docs).
+nearer always wins. With --out it writes DIR/accuracy.md and DIR/images/accuracy.png.
 """
 
 from __future__ import annotations
@@ -202,19 +202,19 @@ def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.accuracy")
     p.add_argument("--quick", action="store_true", help="small scenes, few repetitions (a smoke run)")
     p.add_argument("--reps", type=int, default=None, help="timed repetitions per variant (default 7, quick 2)")
-    p.add_argument("--out", type=Path, default=Path("build"),
-                   help="write accuracy.md and images/accuracy.png here (default build/; docs updates the tracked ones)")
+    p.add_argument("--out", type=Path, help="write accuracy.md and images/accuracy.png here")
     args = p.parse_args(argv)
     reps = args.reps or (2 if args.quick else 7)
     rows = measure(scenes(args.quick), reps)
     precision = depth_precision(args.quick)
-    command = "python -m bench.accuracy" + (" --quick" if args.quick else "") + f" --out {args.out}"
+    command = "python -m bench.accuracy" + (" --quick" if args.quick else "") + (f" --out {args.out}" if args.out else "")
     text = table(rows) + "\n\n" + precision_table(precision)
     print(text)
-    image = args.out / "images" / "accuracy.png"
-    plot(rows, image)
-    (args.out / "accuracy.md").write_text(_report(command, text))
-    print(f"wrote {args.out / 'accuracy.md'} and {image}")
+    if args.out:
+        image = args.out / "images" / "accuracy.png"
+        plot(rows, image)
+        (args.out / "accuracy.md").write_text(_report(command, text))
+        print(f"wrote {args.out / 'accuracy.md'} and {image}")
     return 0
 
 

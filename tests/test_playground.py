@@ -310,7 +310,11 @@ def test_the_color_converter_shows_a_swatch_and_says_when_a_color_is_outside_srg
     want = zraster.convert([[520]], "wavelength", "xyz")[0]
     assert by_id(browser, "converted").text == " ".join(f"{x:.6f}".rstrip("0").rstrip(".") for x in want)
     assert by_id(browser, "gamut").text.startswith("Outside the sRGB gamut")
+    wait(browser, lambda: by_id(browser, "diagram").get_attribute("src"))  # and where it is on the xy diagram
+    drawn = httpx.post(server + "/convert/diagram", json={"from": "wavelength", "values": [[520]]})
+    wait(browser, lambda: shown_bytes(browser, "diagram") == drawn.content)
     screenshot(browser, tmp_path, "converter.png")
 
     convert("rgb", "lab", "1 zero 0")
     assert by_id(browser, "convert-error").text == 'values: "zero" is not a number'
+    assert not by_id(browser, "diagram").is_displayed()

@@ -548,13 +548,25 @@ async function convert() {
     $("converted").textContent = out.map((x) => +x.toFixed(6)).join(" ");
     $("converted-names").textContent = names.join(", ");
     showSwatch($("from").value === "srgb" ? values : await convertTo("srgb", values));
+    await showDiagram(values);
   } catch (e) {
     $("convert-error").textContent = e.message;
     $("converted").textContent = "";
     $("converted-names").textContent = "";
     $("swatch").style.background = "transparent";
     $("gamut").textContent = "";
+    $("diagram").removeAttribute("src");
   }
+}
+
+// The color on the CIE 1931 xy diagram, inside or outside the sRGB triangle (POST /convert/diagram).
+async function showDiagram(values) {
+  const response = await fetch("/convert/diagram", {method: "POST", headers: {"Content-Type": "application/json"},
+                                                    body: JSON.stringify({from: $("from").value, values: [values]})});
+  if (!response.ok) throw new Error((await response.json()).message);
+  const diagram = $("diagram");
+  if (diagram.src) URL.revokeObjectURL(diagram.src);
+  diagram.src = URL.createObjectURL(await response.blob());
 }
 
 function showSwatch(srgb) {

@@ -211,6 +211,7 @@ def test_an_error_marks_its_field_in_the_editor_and_greys_the_stale_image(server
     assert offset == text.index('"ka": -1') and text.count('"ka": -1') == 1
     assert "stale" in by_id(browser, "image").get_attribute("class").split()
     assert by_id(browser, "stale-note").is_displayed()
+    assert "stale" in by_id(browser, "stats").get_attribute("class").split()  # its statistics too
     screenshot(browser, tmp_path, "error.png")
 
     set_editor(browser, '{"width": 64,\n "height": 64,\n "objects": [}')  # a syntax error: its line and column

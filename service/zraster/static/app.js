@@ -224,8 +224,7 @@ async function show(blob, shown, text) {
   Object.assign(view, {url, blob, text});
   view.frames++;
   image.dataset.frames = view.frames;
-  image.classList.remove("stale");
-  $("viewer").classList.remove("stale");
+  for (const element of [image, $("viewer"), $("stats")]) element.classList.remove("stale");
   $("placeholder").hidden = true;
   $("render-error").textContent = "";
   if (editor.value === text) clearMark();
@@ -241,8 +240,7 @@ async function showProblem(response, text) {
 
 function showError(message) {
   $("render-error").textContent = message;
-  $("image").classList.add("stale");
-  $("viewer").classList.add("stale");
+  for (const id of ["image", "viewer", "stats"]) $(id).classList.add("stale");
 }
 
 // ---- the depth buffer, stretched for the eye ---------------------------------------------------

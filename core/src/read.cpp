@@ -480,6 +480,8 @@ class Reader {
     [[noreturn]] void refuse_triangles(const Path &p) const;
     const double *read_vectors(od::value v, const Path &p, uint64_t &rows);
     Indices read_indices(od::value v, const Path &p, uint64_t max_rows);
+    template <class Element>
+    void each_of_rows(od::array a, const Path &p, const char *what, Element element);
     const double *list_of_vectors(od::array a, const Path &p, uint64_t &rows);
     Indices list_of_indices(od::array a, const Path &p, uint64_t max_rows);
     const void *binary(od::value v, const Path &p, bool indices, int32_t &dtype, uint64_t &rows, uint64_t max_rows);
@@ -644,37 +646,42 @@ Indices Reader::read_indices(od::value v, const Path &p, uint64_t max_rows) {
     return indices_from(data, dtype, rows, p);
 }
 
+// element(value, row, column) for each of a list of rows of 3 (`what`: numbers or indices).
+template <class Element>
+void Reader::each_of_rows(od::array a, const Path &p, const char *what, Element element) {
+    uint64_t r = 0;
+    for (auto item : a) {
+        od::value row = take(std::move(item));
+        const od::json_type t = type_of(row);
+        if (t != od::json_type::array) fail(p.at(r), std::string("every row must be 3 ") + what + ", got " + kind_name(t));
+        uint64_t c = 0;
+        for (auto x : take(row.get_array())) {
+            if (c < 3) element(take(std::move(x)), r, c);
+            ++c;
+        }
+        if (c != 3) fail(p.at(r), std::string("every row must be 3 ") + what + ", got " + std::to_string(c));
+        ++r;
+    }
+    doc_.stats.values_parsed += 3 * r;
+}
+
 const double *Reader::list_of_vectors(od::array a, const Path &p, uint64_t &rows) {
     check_cancel();
     rows = take(a.count_elements());
     double *out = own(3 * rows, doc_.vectors);
-    uint64_t r = 0;
-    for (auto item : a) {
-        od::value row = take(std::move(item));
-        od::json_type t = type_of(row);
-        if (t != od::json_type::array) fail(p.at(r), std::string("every row must be 3 numbers, got ") + kind_name(t));
-        uint64_t c = 0;
-        for (auto element : take(row.get_array())) {
-            od::value x = take(std::move(element));
-            if (c < 3) {
-                double value;
-                if (!x.get_double().get(value)) {  // the usual case
-                    if (value == 0 && std::signbit(value) && is_integer_literal(trimmed(x.raw_json_token()))) value = 0;
-                    out[3 * r + c] = value;
-                } else {
-                    t = type_of(x);
-                    if (t != od::json_type::number) fail(p.at(r).at(c), std::string("expected a number, got ") + kind_name(t));
-                    Number big = read_number(x);
-                    if (!big.finite) fail(p.at(r), "NaN or infinity is not allowed");
-                    out[3 * r + c] = big.value;
-                }
-            }
-            ++c;
+    each_of_rows(a, p, "numbers", [&](od::value x, uint64_t r, uint64_t c) {
+        double value;
+        if (!x.get_double().get(value)) {  // the usual case
+            if (value == 0 && std::signbit(value) && is_integer_literal(trimmed(x.raw_json_token()))) value = 0;
+            out[3 * r + c] = value;
+            return;
         }
-        if (c != 3) fail(p.at(r), "every row must be 3 numbers, got " + std::to_string(c));
-        ++r;
-    }
-    doc_.stats.values_parsed += 3 * rows;
+        const od::json_type t = type_of(x);
+        if (t != od::json_type::number) fail(p.at(r).at(c), std::string("expected a number, got ") + kind_name(t));
+        const Number big = read_number(x);
+        if (!big.finite) fail(p.at(r), "NaN or infinity is not allowed");
+        out[3 * r + c] = big.value;
+    });
     return out;
 }
 
@@ -685,34 +692,20 @@ Indices Reader::list_of_indices(od::array a, const Path &p, uint64_t max_rows) {
     if (t.rows > max_rows) refuse_triangles(p);
     uint32_t *out = own(3 * t.rows, doc_.indices);
     t.data = out;
-    uint64_t r = 0;
-    for (auto item : a) {
-        od::value row = take(std::move(item));
-        od::json_type type = type_of(row);
-        if (type != od::json_type::array) fail(p.at(r), std::string("every row must be 3 indices, got ") + kind_name(type));
-        uint64_t c = 0;
-        for (auto element : take(row.get_array())) {
-            od::value x = take(std::move(element));
-            if (c < 3) {
-                int64_t i;
-                if (!x.get_int64().get(i) && i >= 0 && i <= int64_t(UINT32_MAX)) {
-                    out[3 * r + c] = uint32_t(i);
-                } else {
-                    type = type_of(x);
-                    if (type != od::json_type::number) fail(p.at(r).at(c), std::string("expected an index, got ") + kind_name(type));
-                    Number n = read_number(x);
-                    if (!n.integer) fail(p.at(r).at(c), "expected an integer index, got " + n.shown());
-                    if (n.exact ? n.whole < 0 : n.token[0] == '-') fail(p.at(r), "index " + n.shown() + " is negative");
-                    out[3 * r + c] = UINT32_MAX;
-                    if (t.huge_row == UINT64_MAX) t.huge_row = r, t.huge = n.shown();
-                }
-            }
-            ++c;
+    each_of_rows(a, p, "indices", [&](od::value x, uint64_t r, uint64_t c) {
+        int64_t i;
+        if (!x.get_int64().get(i) && i >= 0 && i <= int64_t(UINT32_MAX)) {
+            out[3 * r + c] = uint32_t(i);
+            return;
         }
-        if (c != 3) fail(p.at(r), "every row must be 3 indices, got " + std::to_string(c));
-        ++r;
-    }
-    doc_.stats.values_parsed += 3 * t.rows;
+        const od::json_type type = type_of(x);
+        if (type != od::json_type::number) fail(p.at(r).at(c), std::string("expected an index, got ") + kind_name(type));
+        const Number n = read_number(x);
+        if (!n.integer) fail(p.at(r).at(c), "expected an integer index, got " + n.shown());
+        if (n.exact ? n.whole < 0 : n.token[0] == '-') fail(p.at(r), "index " + n.shown() + " is negative");
+        out[3 * r + c] = UINT32_MAX;  // out of range whatever the positions: said once they are known
+        if (t.huge_row == UINT64_MAX) t.huge_row = r, t.huge = n.shown();
+    });
     return t;
 }
 

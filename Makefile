@@ -46,7 +46,7 @@ sanitize: deps
 	cmake -S . -B build/asan -DZR_SANITIZE=ON -DZR_BUILD_TESTS=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo > /dev/null
 	cmake --build build/asan --parallel
 	ASAN_OPTIONS=abort_on_error=1 ctest --test-dir build/asan --output-on-failure
-	$(ASAN_ENV) $(PY) -m pytest -q -p no:cacheprovider tests/test_render_contract.py tests/test_color.py tests/test_stress.py \
+	$(ASAN_ENV) $(PY) -m pytest -q -p no:cacheprovider tests/test_render_contract.py tests/test_color.py tests/test_stress.py tests/test_one_reader.py tests/test_scene_errors.py \
 		tests/test_fast_paths.py tests/test_skip_rules.py
 
 # libFuzzer on the render path (clang): FUZZ_SECONDS of it, on a copy of the corpus.

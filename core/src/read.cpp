@@ -318,7 +318,6 @@ const char *const kDirectionalFields[] = {"type", "direction", "intensity"};
 const char *const kAreaFields[] = {"type", "position", "u", "v", "samples", "intensity"};
 const char *const kObjectFields[] = {"mesh", "primitive", "transform", "material"};
 const char *const kMeshFields[] = {"positions", "triangles", "normals"};
-const char *const kFileFields[] = {"file"};
 const char *const kBinaryFields[] = {"dtype", "shape", "base64", "buffer"};
 const char *const kVectorTypes[] = {"float32", "float64", "uint32", "int32", "uint64", "int64"};  // as zr_dtype
 const char *const kIndexTypes[] = {"uint32", "int32", "uint64", "int64"};
@@ -440,7 +439,6 @@ class Reader {
     const char *base_ = nullptr;
 
     uint64_t triangles_ = 0;  // drawn, each placement counted
-    uint64_t objects_read_ = 0;
     std::unordered_map<std::string, Mesh> named_, files_;
     struct Placement {
         size_t object;

@@ -110,7 +110,7 @@ struct PointLight {
     dvec3 intensity;
 };
 
-std::vector<PointLight> expand_lights(const zr_light *lights, uint64_t n);
+std::vector<PointLight> expand_lights(const zr_scene &scene);
 
 // ---- the per-call render state -------------------------------------------
 // A vertex in two parts at the same index: what back-face detection, setup and coverage

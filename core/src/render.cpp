@@ -405,7 +405,7 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.simd = zr::simd_path(scene->simd);
         f.stats.simd = uint64_t(f.simd);
         f.camera = zr::make_camera(scene->camera, f.width, f.height);
-        f.lights = zr::expand_lights(scene->lights, scene->n_lights);
+        f.lights = zr::expand_lights(*scene);
         f.ambient = zr::dvec3(scene->ambient[0], scene->ambient[1], scene->ambient[2]);
         f.background = zr::dvec3(scene->background[0], scene->background[1], scene->background[2]);
         f.stats.lights_expanded = f.lights.size();

@@ -11,7 +11,9 @@
 
 namespace zr {
 
-std::vector<PointLight> expand_lights(const zr_light *lights, uint64_t n) {
+std::vector<PointLight> expand_lights(const zr_scene &scene) {
+    const zr_light *lights = scene.lights;
+    const uint64_t n = scene.n_lights;
     std::vector<PointLight> out;
     for (uint64_t i = 0; i < n; ++i) {
         const zr_light &l = lights[i];
@@ -27,11 +29,13 @@ std::vector<PointLight> expand_lights(const zr_light *lights, uint64_t n) {
             int nu = l.samples[0], nv = l.samples[1];
             dvec3 u(l.u[0], l.u[1], l.u[2]), v(l.v[0], l.v[1], l.v[2]);
             dvec3 share = intensity / double(nu * nv);
-            for (int a = 0; a < nu; ++a)
+            for (int a = 0; a < nu; ++a) {
+                check_cancel(scene);  // a grid's row of points at a time: up to 4096 of them
                 for (int b = 0; b < nv; ++b) {
                     double su = (a + 0.5) / nu - 0.5, sv = (b + 0.5) / nv - 0.5;
                     out.push_back({false, position + su * u + sv * v, dvec3(0), share});
                 }
+            }
         }
     }
     return out;
@@ -56,6 +60,7 @@ double specular_power(double x, double ns) {
 
 dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 P, dvec3 N, LightingCount &count) {
     count.evaluations++;
+    if (f.lights.size() > kLightBatch) check_cancel(f.scene);  // many lights: a point may take long
     const dvec3 C(m.color[0], m.color[1], m.color[2]);
     const dvec3 V = f.camera.ortho ? f.camera.to_eye : safe_normalize(f.camera.eye - P);
     const bool blinn = f.scene.specular == ZR_SPEC_BLINN;
@@ -296,6 +301,7 @@ __attribute__((target("avx512f"))) void light_lanes_avx512(const Frame &f, const
 #endif
 
 void light_lanes(const Frame &f, const zr_material &m, Lanes &s, LightingCount &count) {
+    check_cancel(f.scene);  // one relaxed load per batch: with many lights a batch is the long step
 #if defined(__x86_64__)
     if (f.simd == ZR_SIMD_AVX512) return light_lanes_avx512(f, m, s, count);
     if (f.simd == ZR_SIMD_AVX2) return light_lanes_avx2(f, m, s, count);
@@ -446,6 +452,7 @@ void shade_band(const Frame &f, Band &b, const zr_target &target) {
     b.row_color.resize(size_t(f.sw));
     const int64_t first = int64_t(b.row0) * f.n;
     for (int64_t r = 0; r < int64_t(b.rows) * f.n; ++r) {
+        check_cancel(f.scene);
         const uint32_t *owner = &b.owner[size_t(r) * size_t(f.sw)];
         shade_row(f, b, first + r, owner, b.row_color.data());
         if (direct) {
@@ -483,12 +490,14 @@ void resolve_band(const Frame &f, Band &b, const zr_target &target) {
     const double inv = 1.0 / double(f.n * f.n);
     const size_t first = size_t(b.row0) * size_t(f.width);
     for (int j = 0; j < b.rows && !b.pixel_sum.empty(); ++j) {  // empty: stored as shaded
+        check_cancel(f.scene);
         const size_t row = size_t(j) * size_t(f.width);
         for (int i = 0; i < f.width; ++i) b.row_color[size_t(i)] = b.pixel_sum[row + size_t(i)] * inv;
         store_pixels(f, target, first + row, b.row_color.data(), size_t(f.width));
     }
     if (!target.depth) return;
-    for (int j = 0; j < b.rows; ++j)
+    for (int j = 0; j < b.rows; ++j) {
+        check_cancel(f.scene);
         for (int i = 0; i < f.width; ++i) {
             double nearest = -std::numeric_limits<double>::infinity();
             for (int y = 0; y < f.n; ++y)
@@ -496,6 +505,7 @@ void resolve_band(const Frame &f, Band &b, const zr_target &target) {
                     nearest = std::max(nearest, b.depth[size_t(j * f.n + y) * size_t(f.sw) + size_t(i * f.n + x)]);
             target.depth[first + size_t(j) * size_t(f.width) + size_t(i)] = eye_depth(f, nearest);
         }
+    }
 }
 
 }  // namespace zr

@@ -38,16 +38,24 @@ def _preload_zlib_ng() -> None:
 def _serve(args) -> int:
     import uvicorn
 
+    from .api.settings import FLAGS, Settings
+
     # Workers are separate processes: the limits reach them through the environment.
-    for name in ("max_body_bytes", "max_side", "max_samples", "max_triangles", "render_threads",
-                 "render_timeout_ms", "max_concurrent_renders", "queue_wait_ms"):
+    for name in FLAGS:
         value = getattr(args, name)
         if value is not None:
             os.environ[f"ZRASTER_{name.upper()}"] = str(value)
-    from .app import Settings
-    Settings.from_env()  # refuse bad limits before starting
-    uvicorn.run("zraster.app:create_app", factory=True, host=args.host, port=args.port,
-                workers=args.workers, log_level=args.log_level)
+    try:
+        settings = Settings.from_env()  # refuse bad limits before starting
+        from .api.connections import GuardedHttpTools, raise_open_files_limit
+        raise_open_files_limit(settings.max_connections)
+    except ValueError as e:
+        print(f"zraster serve: {e}", file=sys.stderr)
+        return 2
+    GuardedHttpTools.settings = settings
+    uvicorn.run("zraster.app:create_app", factory=True, host=args.host, port=args.port, workers=args.workers,
+                log_level=args.log_level, http=GuardedHttpTools, timeout_keep_alive=settings.keepalive_timeout_ms / 1000,
+                backlog=min(2048, settings.max_connections))
     return 0
 
 
@@ -149,15 +157,9 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--port", type=int, default=8000)
     s.add_argument("--workers", type=int, default=1)
     s.add_argument("--log-level", default="info")
-    s.add_argument("--max-body-bytes", type=int, help="largest request body (ZRASTER_MAX_BODY_BYTES)")
-    s.add_argument("--max-side", type=int, help="largest width or height (ZRASTER_MAX_SIDE)")
-    s.add_argument("--max-samples", type=int, help="largest width*height*samples (ZRASTER_MAX_SAMPLES)")
-    s.add_argument("--max-triangles", type=int, help="most triangles in a scene (ZRASTER_MAX_TRIANGLES)")
-    s.add_argument("--render-threads", type=int,
-                   help="core workers per render, 0 = one per core (ZRASTER_RENDER_THREADS)")
-    s.add_argument("--render-timeout-ms", type=int, help="stop reading + rendering a scene that runs longer: 504 (ZRASTER_RENDER_TIMEOUT_MS)")
-    s.add_argument("--max-concurrent-renders", type=int, help="renders in flight at once (ZRASTER_MAX_CONCURRENT_RENDERS)")
-    s.add_argument("--queue-wait-ms", type=int, help="wait for a render slot before a 503 (ZRASTER_QUEUE_WAIT_MS)")
+    from .api.settings import FLAGS
+    for name, text in FLAGS.items():
+        s.add_argument(f"--{name.replace('_', '-')}", type=int, help=f"{text} (ZRASTER_{name.upper()})")
     s.set_defaults(run=_serve)
 
     r = sub.add_parser("render", help="render a scene file")

@@ -46,20 +46,32 @@ def read_mesh_file(name: str, data: bytes, *, max_triangles: int | None, max_ver
     None, of the mesh file `name` (its extension tells the kind), refused before anything big is
     allocated when it declares more than max_triangles triangles or max_vertices positions.
     max_vertices None: three per allowed triangle, what an unindexed mesh needs."""
-    kind = name.rsplit(".", 1)[-1].lower() if "." in name else ""
-    if kind not in KINDS:
-        raise MeshFileError(f"{name!r} is not one of .{', .'.join(KINDS)}")
-    if max_vertices is None and max_triangles is not None:
-        max_vertices = 3 * max_triangles
+    kind = _kind(name)
+    bound = _Bound(name, max_triangles, max_vertices)
+    data = bounded_file(name, data, max_triangles=max_triangles, max_vertices=max_vertices, cancel=cancel)
+    _check_cancel(cancel)
+    return _read_with_trimesh(name, kind, data, bound)
+
+
+def bounded_file(name: str, data: bytes, *, max_triangles: int | None, max_vertices: int | None = None,
+                 cancel=None) -> bytes:
+    """The file as trimesh may read it, after checking what it declares (read_mesh_file's
+    limits and errors): a GLB stripped to its geometry, any other kind as it is."""
+    kind = _kind(name)
     bound = _Bound(name, max_triangles, max_vertices)
     data = bytes(data)
     _check_cancel(cancel)
     if kind == "glb":
-        data = _geometry_only_glb(data, bound, cancel)
-    else:
-        {"obj": _bound_obj, "stl": _bound_stl, "ply": _bound_ply}[kind](data, bound)
-    _check_cancel(cancel)
-    return _read_with_trimesh(name, kind, data, bound)
+        return _geometry_only_glb(data, bound, cancel)
+    {"obj": _bound_obj, "stl": _bound_stl, "ply": _bound_ply}[kind](data, bound)
+    return data
+
+
+def _kind(name: str) -> str:
+    kind = name.rsplit(".", 1)[-1].lower() if "." in name else ""
+    if kind not in KINDS:
+        raise MeshFileError(f"{name!r} is not one of .{', .'.join(KINDS)}")
+    return kind
 
 
 def _check_cancel(cancel) -> None:
@@ -71,6 +83,8 @@ class _Bound:
     """The limits one file is held to, and the messages naming it."""
 
     def __init__(self, name: str, max_triangles: int | None, max_vertices: int | None):
+        if max_vertices is None and max_triangles is not None:
+            max_vertices = 3 * max_triangles
         self.name, self.max_triangles, self.max_vertices = name, max_triangles, max_vertices
 
     def triangles(self, n: int) -> None:

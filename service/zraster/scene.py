@@ -33,12 +33,14 @@ class SceneTooLarge(SceneError):
 
 class Limits(Record):
     """What a caller (the service) accepts; None means only the core's own bounds.
-    max_samples bounds width * height * render.samples."""
+    max_samples bounds width * height * render.samples; max_light_points the point lights
+    after expanding area lights; max_lit_samples width * height * samples * light points."""
 
-    __slots__ = ("max_side", "max_samples", "max_triangles")
+    __slots__ = ("max_side", "max_samples", "max_triangles", "max_light_points", "max_lit_samples")
 
     def __init__(self, max_side: int | None = None, max_samples: int | None = None,
-                 max_triangles: int | None = None):
+                 max_triangles: int | None = None, max_light_points: int | None = None,
+                 max_lit_samples: int | None = None):
         self._init(locals())
 
 

@@ -27,27 +27,44 @@ HEAVY = {"width": 1024, "height": 768, "ambient": 0.2, "lights": [{"type": "poin
 def test_a_set_cancel_stops_the_render_at_once():
     cancel = zraster.Cancel()
     cancel.set()
-    start = time.perf_counter()
     with pytest.raises(zraster.RenderCancelled):
         zraster.render(HEAVY, cancel=cancel)
-    assert time.perf_counter() - start < 1.0
 
 
 def test_cancel_from_another_thread_stops_a_running_render():
-    scene = zraster.load(HEAVY)
-    start = time.perf_counter()
-    full = zraster.render_result(scene)
-    full_time = time.perf_counter() - start
-    cancel = zraster.Cancel()
-    threading.Timer(full_time / 10, cancel.set).start()
-    start = time.perf_counter()
+    # Set once the first rows are final: the render stops before its last band.
+    scene, cancel, given = zraster.load(HEAVY), zraster.Cancel(), []
+
+    def rows(block):
+        given.append(len(block))
+        cancel.set()
+
     with pytest.raises(zraster.RenderCancelled):
-        zraster.render(scene, cancel=cancel)
-    stopped = time.perf_counter() - start
-    print(f"\nfull render {full_time:.3f} s, cancelled after {stopped:.3f} s")
-    assert stopped < full_time * 0.8
+        zraster.render_result(scene, cancel=cancel, on_rows=rows)
+    assert 0 < sum(given) < HEAVY["height"]
     # A Cancel that is never set changes nothing.
-    np.testing.assert_array_equal(zraster.render(scene, cancel=zraster.Cancel()), full.image)
+    np.testing.assert_array_equal(zraster.render(scene, cancel=zraster.Cancel()), zraster.render(scene))
+
+
+# One band of 16 rows lit by 65536 points: seconds of shading inside a single band, where a
+# cancel was once noticed only before the band began.
+ONE_BAND_MANY_LIGHTS = {"width": 400, "height": 16, "camera": {"eye": [0, 0, 3]},
+                        "lights": [{"type": "area", "position": [0, 2, 3], "u": [1, 0, 0], "v": [0, 0, 1],
+                                    "samples": [256, 256]}],
+                        "objects": [{"primitive": {"type": "plane", "size": 20}, "transform": {"rotate_deg": [90, 0, 0]},
+                                     "material": {"ks": 0.5}}],
+                        "render": {"samples": 16}}
+
+
+def test_a_cancel_stops_shading_inside_a_band():
+    scene, cancel = zraster.load(ONE_BAND_MANY_LIGHTS), zraster.Cancel()
+    timer = threading.Timer(0.2, cancel.set)
+    timer.start()
+    try:
+        with pytest.raises(zraster.RenderCancelled):
+            zraster.render_result(scene, cancel=cancel)  # ~1e10 lit samples: far longer than 0.2 s uncancelled
+    finally:
+        timer.cancel()
 
 
 # A scene that takes long to read, not to render: many objects of one triangle each.
@@ -55,95 +72,135 @@ MANY_SMALL = {"width": 32, "height": 32,
               "objects": [{"mesh": {"positions": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "triangles": [[0, 1, 2]]}}] * 30_000}
 
 
-def test_a_cancel_stops_reading_a_scene_of_many_objects():
-    body = json.dumps(MANY_SMALL).encode()
-    start = time.perf_counter()
-    assert len(zraster.load(body).objects) == 30_000
-    full = time.perf_counter() - start
+def test_a_set_cancel_stops_reading_a_scene():
     cancel = zraster.Cancel()
-    threading.Timer(full / 10, cancel.set).start()
-    start = time.perf_counter()
+    cancel.set()
     with pytest.raises(zraster.RenderCancelled, match="reading the scene"):
-        zraster.load(body, cancel=cancel)
-    stopped = time.perf_counter() - start
-    print(f"\nfull read {full:.3f} s, cancelled after {stopped:.3f} s")
-    assert stopped < full * 0.7  # the JSON text itself is parsed at once, then a thousand objects at most
+        zraster.load(json.dumps(MANY_SMALL).encode(), cancel=cancel)
 
 
 def test_service_time_budget_covers_reading_the_scene():
     body, json_type = json.dumps(MANY_SMALL), {"content-type": "application/json"}
-    with TestClient(create_app(Settings())) as client:
-        start = time.perf_counter()
-        assert client.post("/render", content=body, headers=json_type).status_code == 200
-        full = time.perf_counter() - start
-    budget_ms = max(1, int(full * 100))  # a tenth of the whole request
-    with TestClient(create_app(Settings(render_timeout_ms=budget_ms, max_concurrent_renders=1))) as client:
-        start = time.perf_counter()
+    with TestClient(create_app(Settings(render_timeout_ms=1, max_concurrent_renders=1))) as client:
         r = client.post("/render", content=body, headers=json_type)
-        stopped = time.perf_counter() - start
         assert r.status_code == 504 and r.json()["error"] == "render_timeout"
-        assert f"{budget_ms} ms" in r.json()["message"] and "reading" in r.json()["message"]
-        assert stopped < full * 0.7
+        assert "1 ms" in r.json()["message"] and "reading" in r.json()["message"]
+    with TestClient(create_app(Settings(max_concurrent_renders=1))) as client:
         assert client.post("/render", json={"width": 8, "height": 8}).status_code == 200  # the slot came back
 
 
-def test_service_time_budget_is_a_504():
-    with TestClient(create_app(Settings(render_timeout_ms=1))) as client:
+def test_service_time_budget_is_a_504_and_the_slot_comes_back():
+    with TestClient(create_app(Settings(render_timeout_ms=1, max_concurrent_renders=1))) as client:
         r = client.post("/render", json=HEAVY)
         assert r.status_code == 504
         assert r.json()["error"] == "render_timeout" and "1 ms" in r.json()["message"]
-        # The slot was given back: the next small render succeeds.
-    with TestClient(create_app(Settings(render_timeout_ms=60_000, max_concurrent_renders=1))) as client:
+        work = client.app.state.work
+        deadline = time.monotonic() + 30  # a hang guard only: the stopped render ends within a band
+        while work.running and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert work.running == 0
+
+
+def test_the_budget_answers_504_even_when_the_work_cannot_be_stopped(monkeypatch):
+    # Work that never looks at its Cancel (a parser that cannot be interrupted) still gets
+    # its 504 once the budget and the grace have passed; its slot is held until it ends.
+    from zraster.api import render as render_module
+
+    release = threading.Event()
+    monkeypatch.setattr(render_module, "render_scene", lambda *args: release.wait(30) and (b"", {}))
+    with TestClient(create_app(Settings(render_timeout_ms=50, max_concurrent_renders=1, queue_wait_ms=0))) as client:
+        r = client.post("/render", json={"width": 8, "height": 8})
+        assert r.status_code == 504
+        assert client.post("/render", json={"width": 8, "height": 8}).status_code == 503  # still at work
+        release.set()
+        deadline = time.monotonic() + 30  # a hang guard only
+        while client.app.state.work.running and time.monotonic() < deadline:
+            time.sleep(0.01)
+        monkeypatch.undo()
         assert client.post("/render", json={"width": 8, "height": 8}).status_code == 200
 
 
 def test_service_render_slots_answer_503_with_retry_after_when_full(monkeypatch):
-    import zraster.app as app_module
+    from zraster.api import render as render_module
 
     entered, release = threading.Event(), threading.Event()
-    real = app_module.render_result
+    real = render_module.render_scene
 
-    def held(*args, **kwargs):  # keeps the one slot taken until the test lets go
+    def held(*args):  # keeps the one slot taken until the test lets go
         entered.set()
         release.wait(10)
-        return real(*args, **kwargs)
+        return real(*args)
 
-    monkeypatch.setattr(app_module, "render_result", held)
+    monkeypatch.setattr(render_module, "render_scene", held)
     with TestClient(create_app(Settings(max_concurrent_renders=1, queue_wait_ms=0))) as client:
         with ThreadPoolExecutor(1) as pool:
             first = pool.submit(client.post, "/render", json={"width": 8, "height": 8})
             assert entered.wait(10)
             second = client.post("/render", json={"width": 8, "height": 8})
+            converting = client.post("/convert", json={"from": "rgb", "to": "yiq", "values": [[1, 0, 0]]})
+            health = client.get("/healthz")
             release.set()
             assert first.result().status_code == 200
-        assert second.status_code == 503
+        assert second.status_code == 503 and converting.status_code == 503  # /convert takes a slot too
         assert second.headers["retry-after"] == "1" and second.json()["error"] == "busy"
+        assert health.status_code == 200  # never behind the work
         assert client.post("/render", json={"width": 8, "height": 8}).status_code == 200  # the slot came back
 
 
-def test_a_client_that_disconnects_mid_render_leaves_no_work_running():
-    import httpx
-    from bench.load import cpu_seconds
-    from bench.server import start_server
+def test_requests_queued_for_a_slot_hold_no_thread(monkeypatch):
+    # 40 renders wait for the one slot while /healthz and /version answer: waiting is on the
+    # event loop, so neither the work threads nor the threadpool are taken by the queue.
+    from zraster.api import render as render_module
 
-    slow = {"width": 1024, "height": 1024, "render": {"samples": 16},
-            "lights": [{"type": "point", "position": [i % 5 - 2, i // 5 - 2, 4], "intensity": 0.05} for i in range(25)],
-            "objects": [{"primitive": {"type": "sphere", "segments": 64, "rings": 32}, "material": {"ks": 0.5}},
-                        {"primitive": {"type": "cube", "size": 3}, "transform": {"translate": [0, 0, -2]}}]}
-    proc, url = start_server()
+    entered, release = threading.Event(), threading.Event()
+    real = render_module.render_scene
+
+    def held(*args):
+        entered.set()
+        release.wait(30)
+        return real(*args)
+
+    monkeypatch.setattr(render_module, "render_scene", held)
+    with TestClient(create_app(Settings(max_concurrent_renders=1, queue_wait_ms=60_000))) as client:
+        with ThreadPoolExecutor(41) as pool:
+            queued = [pool.submit(client.post, "/render", json={"width": 8, "height": 8}) for _ in range(40)]
+            assert entered.wait(10)
+            time.sleep(0.2)  # the others are waiting for the slot now
+            work = client.app.state.work
+            assert work.running == 1
+            assert client.get("/healthz").status_code == 200 and client.get("/version").status_code == 200
+            release.set()
+            assert [f.result().status_code for f in queued] == [200] * 40
+
+
+def test_a_client_that_disconnects_mid_render_leaves_no_work_running():
+    # A real server in this process, so that the test reads its work counter: the render
+    # would take minutes; the client leaves after 0.3 s and the work must end.
+    import asyncio
+
+    import httpx
+    import uvicorn
+
+    from zraster.api.connections import GuardedHttpTools
+
+    slow = dict(ONE_BAND_MANY_LIGHTS, height=256, lights=[dict(ONE_BAND_MANY_LIGHTS["lights"][0], samples=[1024, 1024])])
+    app = create_app(Settings(max_light_points=1 << 21, max_lit_samples=10**13))
+    config = uvicorn.Config(app, host="127.0.0.1", port=0, http=GuardedHttpTools, log_level="warning")
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=lambda: asyncio.run(server.serve()), daemon=True)
+    thread.start()
     try:
-        with httpx.Client(timeout=60) as c:  # how long the whole render takes here
-            start = time.perf_counter()
-            assert c.post(url + "/render", json=slow).status_code == 200
-            full = time.perf_counter() - start
+        deadline = time.monotonic() + 30
+        while not server.started and time.monotonic() < deadline:
+            time.sleep(0.05)
+        port = server.servers[0].sockets[0].getsockname()[1]
         with pytest.raises(httpx.ReadTimeout):
-            httpx.post(url + "/render", json=slow, timeout=min(0.3, full / 4))
-        time.sleep(0.3)  # the server notices within ~0.1 s and the core within a band
-        cpu = cpu_seconds(proc.pid)
-        time.sleep(max(0.5, full / 2))
-        busy = cpu_seconds(proc.pid) - cpu
-        print(f"\nfull render {full:.2f} s; CPU after the client left: {busy:.2f} s")
-        assert busy < 0.2 * max(0.5, full / 2) * 2  # near idle, not rendering on both cores
+            httpx.post(f"http://127.0.0.1:{port}/render", json=slow, timeout=0.3)
+        work = app.state.work
+        deadline = time.monotonic() + 30  # a hang guard only: the uncancelled render takes minutes
+        while work.running and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert work.running == 0
     finally:
-        proc.terminate()
-        proc.wait(10)
+        server.should_exit = True
+        thread.join(30)

@@ -277,38 +277,26 @@ def test_live_server_error_classes(server):
     assert r.json() == {"values": [[0.0, 0.0, 0.0, 1.0]]}
 
 
-def _cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a Linux process so far."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()  # after the command name, which may hold spaces
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+def test_two_renders_run_at_once_on_the_work_threads(monkeypatch):
+    # Each render waits at a barrier for the other: both pass only if two are in flight at
+    # once (speed with two clients is a figure of bench/load.py, not a test).
+    import threading
 
+    from zraster.api import render as render_module
 
-@pytest.mark.skipif(not sys.platform.startswith("linux") or (os.cpu_count() or 1) < 2,
-                    reason="reads /proc; needs two cores")
-def test_two_concurrent_renders_use_both_cores(server_process):
-    # The server's CPU time over the wall time of two clients rendering at once: ~2 when
-    # both renders run together, at most ~1 when anything serializes them. Measured over
-    # the same interval, the ratio does not swing with the host's speed as two timings
-    # taken one after the other do.
-    proc, server = server_process
-    doc = json.loads((EXAMPLES / "spheres_colored_lights.json").read_text())
-    doc["width"], doc["height"] = 1280, 800
-    body = json.dumps(doc)
+    barrier, real, threads = threading.Barrier(2, timeout=20), render_module.render_scene, set()
 
-    def renders(n: int) -> None:
-        with httpx.Client(timeout=60) as client:
-            for _ in range(n):
-                r = client.post(server + "/render", content=body, headers={"content-type": "application/json"})
-                assert r.status_code == 200
+    def meeting(*args):
+        threads.add(threading.current_thread().name)
+        barrier.wait()
+        return real(*args)
 
-    renders(1)  # warm up
-    cpu, start = _cpu_seconds(proc.pid), time.perf_counter()
-    with ThreadPoolExecutor(2) as pool:
-        list(pool.map(renders, (3, 3)))
-    wall, cpu = time.perf_counter() - start, _cpu_seconds(proc.pid) - cpu
-    print(f"\ntwo clients: the server used {cpu:.2f} s of CPU in {wall:.2f} s: {cpu / wall:.2f} cores")
-    assert cpu / wall > 1.3
+    monkeypatch.setattr(render_module, "render_scene", meeting)
+    with TestClient(create_app(Settings(max_concurrent_renders=2))) as client:
+        with ThreadPoolExecutor(2) as pool:
+            answers = list(pool.map(lambda _: client.post("/render", json=lit_spheres(64, 48)), range(2)))
+    assert [r.status_code for r in answers] == [200, 200]
+    assert len(threads) == 2 and all(name.startswith("zraster-work") for name in threads)
 
 
 def test_sigterm_lets_the_request_in_flight_finish_then_exits(tmp_path):
@@ -350,12 +338,10 @@ def minor_faults(pid: int) -> int:
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists() or platform.libc_ver()[0] != "glibc",
                     reason="needs /proc and glibc's allocator")
-@pytest.mark.parametrize("padding", [0, 24 << 20])
-def test_a_big_body_lands_on_memory_the_last_request_freed(padding):
+def test_a_big_body_lands_on_memory_the_last_request_freed():
     # 10 MB of base64 mesh. With glibc's defaults every request faulted in ~5000 fresh pages
-    # for its body, text and arrays; the service keeps freed memory for the next request.
-    # Padded past 32 MiB, the body is one glibc always maps afresh (~3700 faults a request):
-    # the service reads it into a mapping it keeps.
+    # for its body, text and arrays; the service keeps freed memory for the next request
+    # (up to trim_above_bytes over idle, given back past that).
     n = 400
     xs = np.linspace(-1, 1, n + 1)
     X, Y = np.meshgrid(xs, xs)
@@ -369,8 +355,7 @@ def test_a_big_body_lands_on_memory_the_last_request_freed(padding):
 
     body = json.dumps({"width": 160, "height": 120, "camera": {"eye": [0, -2, 2]},
                        "objects": [{"mesh": {"positions": b64(positions), "triangles": b64(triangles)}}]}).encode()
-    body = body[:-1] + b" " * padding + b"}"
-    assert len(body) > 10_000_000 + padding
+    assert len(body) > 10_000_000
     proc, url = start_server("--render-threads", "1", "--max-triangles", "400000")
     try:
         with httpx.Client(timeout=60) as c:

@@ -21,7 +21,7 @@ class Settings:
     max_side: int = 8192
     max_samples: int = 4096 * 4096  # width * height * render.samples
     max_triangles: int = 4_000_000
-    max_light_points: int = 65_536  # point lights after expanding area lights
+    max_light_points: int = 1 << 20  # point lights after expanding area lights (80 bytes each)
     max_lit_samples: int = 2_000_000_000  # width * height * samples * light points
     # the work
     render_threads: int = 0  # the core's workers per render; 0 = one per core

@@ -42,10 +42,11 @@ class MeshFileTooLarge(ValueError):
 
 def read_mesh_file(name: str, data: bytes, *, max_triangles: int | None, max_vertices: int | None = None,
                    cancel=None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """positions (N, 3) float64, triangles (M, 3) integer, the stored normals (N, 3) float64 or
-    None, of the mesh file `name` (its extension tells the kind), refused before anything big is
-    allocated when it declares more than max_triangles triangles or max_vertices positions.
-    max_vertices None: three per allowed triangle, what an unindexed mesh needs."""
+    """positions (N, 3) float64, triangles (M, 3) integer and normals of the mesh file `name`
+    (its extension tells the kind), refused before anything big is allocated when it declares
+    more than max_triangles triangles or max_vertices positions (None: three per allowed
+    triangle, what an unindexed mesh needs). normals is None: trimesh keeps no stored normals
+    with process=False, so the core derives them, as for an inline mesh."""
     kind = _kind(name)
     bound = _Bound(name, max_triangles, max_vertices)
     data = bounded_file(name, data, max_triangles=max_triangles, max_vertices=max_vertices, cancel=cancel)
@@ -115,11 +116,7 @@ def _read_with_trimesh(name: str, kind: str, data: bytes, bound: _Bound):
         raise MeshFileError(f"cannot read {name!r} as {kind}: it holds no triangles")
     bound.triangles(len(triangles))  # a polygon's fan can hold more than its line declared
     bound.vertices(len(positions))
-    stored = getattr(getattr(mesh, "_cache", None), "cache", {}).get("vertex_normals")
-    normals = None
-    if stored is not None and np.shape(stored) == positions.shape:
-        normals = np.ascontiguousarray(stored, dtype=np.float64)
-    return positions, triangles, normals
+    return positions, triangles, None
 
 
 # --- OBJ: text, so its length bounds what it holds; its v and f lines are counted first.

@@ -106,3 +106,197 @@ def test_a_slow_client_does_not_stall_the_others(small_server):
     assert time.monotonic() - start < 5  # served while the slow body still trickles in
     t.join(30)
     assert done["slow"].startswith(b"HTTP/1.1 200")
+
+
+# ---- huge integers: Python's int-digit limit is a 422 wherever they come, never a 500 ----
+
+BIG = "9" * 5000
+
+
+@pytest.mark.parametrize("path,body", [
+    ("/render", f'{{"width": {BIG}}}'),
+    ("/render", f'{{"width": 8, "height": 8, "render": {{"samples": {BIG}}}}}'),
+    ("/render", f'{{"lights": [{{"type": "point", "intensity": {BIG}}}]}}'),
+    ("/render", f'{{"lights": [{{"type": "area", "samples": [{BIG}, 2]}}]}}'),
+    ("/render", f'{{"objects": [{{"primitive": {{"type": "sphere", "segments": {BIG}}}}}]}}'),
+    ("/render", f'{{"objects": [{{"mesh": {{"positions": [[0,0,0],[1,0,0],[0,1,0]], "triangles": [[0,1,{BIG}]]}}}}]}}'),
+    ("/render", f'{{"camera": {{"eye": [{BIG}, 0, 0]}}}}'),
+    ("/convert", f'{{"from": "rgb", "to": "yiq", "values": [[{BIG}, 0, 0]]}}'),
+    ("/convert/diagram", f'{{"from": "rgb", "values": [[0, -{BIG}, 0]]}}'),
+])
+def test_an_integer_of_5000_digits_in_a_body_is_a_422(small_server, path, body):
+    r = post(small_server[1], body.encode(), path)
+    assert r.status_code == 422, r.text[:300]
+
+
+def test_an_integer_of_5000_digits_elsewhere_is_a_4xx(small_server):
+    url = small_server[1]
+    r = httpx.post(url + f"/render?compression={BIG}", json={"width": 8, "height": 8}, timeout=30)
+    assert r.status_code == 422 and r.json()["field"] == "query.compression"
+    r = httpx.post(url + "/render", files={"scene": (None, f'{{"width": {BIG}}}')}, timeout=30)
+    assert r.status_code == 422, r.text[:300]
+    port = small_server[0]
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+        s.sendall(b"POST /render HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                  + f"Content-Length: {BIG}\r\n\r\n{{}}".encode())
+        assert s.recv(4096).split(b"\r\n", 1)[0] in (b"HTTP/1.1 413 Request Entity Too Large", b"HTTP/1.1 400 Bad Request")
+
+
+# ---- /convert is bounded before it is parsed ------------------------------------------------
+
+def test_convert_bodies_and_rows_over_their_limits_are_413():
+    proc, url = start_server("--max-convert-bytes", "100000", "--max-convert-rows", "1000")
+    try:
+        rows = json.dumps({"from": "rgb", "to": "yiq", "values": [[0, 0, 0]] * 1001}).encode()
+        r = post(url, rows, "/convert")
+        assert r.status_code == 413 and r.json()["field"] == "values" and "1001 colors" in r.json()["message"]
+        r = post(url, b'{"from": "rgb", "to": "yiq", "values": []' + b" " * 100_000 + b"}", "/convert")
+        assert r.status_code == 413 and "100000 bytes" in r.json()["message"]
+        assert post(url, json.dumps({"from": "rgb", "to": "yiq", "values": [[1, 0, 0]] * 1000}).encode(),
+                    "/convert").status_code == 200
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+# ---- connections: a limit, and timeouts on headers, bodies and idle keep-alive ---------------
+
+@pytest.fixture(scope="module")
+def guarded_server():
+    proc, url = start_server("--max-connections", "16", "--header-timeout-ms", "500", "--body-timeout-ms", "1000",
+                             "--keepalive-timeout-ms", "500")
+    yield int(url.rsplit(":", 1)[1]), url
+    proc.terminate()
+    proc.wait(10)
+    assert proc.returncode in (0, -15)
+
+
+def read_all(s: socket.socket) -> bytes:
+    out = b""
+    while chunk := s.recv(65536):
+        out += chunk
+    return out
+
+
+def test_headers_that_trickle_in_are_cut_off(guarded_server):
+    port, url = guarded_server
+    with socket.create_connection(("127.0.0.1", port), timeout=30) as s:  # 30 s: a hang guard only
+        s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n")
+        try:
+            for _ in range(40):  # a header byte every 0.1 s, for longer than the 0.5 s allowed
+                s.sendall(b"X")
+                time.sleep(0.1)
+        except (BrokenPipeError, ConnectionResetError):
+            pass
+        reply = read_all(s)
+    assert reply.startswith(b"HTTP/1.1 408")
+
+
+def test_a_connection_that_never_speaks_is_closed(guarded_server):
+    with socket.create_connection(("127.0.0.1", guarded_server[0]), timeout=30) as s:  # a hang guard only
+        assert read_all(s).startswith(b"HTTP/1.1 408")
+
+
+def test_an_idle_keep_alive_connection_is_closed(guarded_server):
+    with socket.create_connection(("127.0.0.1", guarded_server[0]), timeout=30) as s:  # a hang guard only
+        s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+        reply = read_all(s)  # ends when the server closes the idle connection
+    assert reply.startswith(b"HTTP/1.1 200") and reply.count(b"HTTP/1.1") == 1
+
+
+def test_a_body_that_trickles_in_past_the_body_timeout_is_408(guarded_server):
+    with socket.create_connection(("127.0.0.1", guarded_server[0]), timeout=30) as s:  # a hang guard only
+        s.sendall(b"POST /render HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{")
+        reply = b""
+        try:
+            for _ in range(30):
+                s.sendall(b" ")
+                time.sleep(0.1)
+                s.setblocking(False)
+                try:
+                    reply += s.recv(4096)
+                except BlockingIOError:
+                    pass
+                s.setblocking(True)
+                if reply:
+                    break
+        except (BrokenPipeError, ConnectionResetError):
+            pass
+        reply += read_all(s) if not reply else b""
+    assert reply.startswith(b"HTTP/1.1 408") and b"body_timeout" in reply
+
+
+def test_headers_past_64_kib_are_refused(guarded_server):
+    with socket.create_connection(("127.0.0.1", guarded_server[0]), timeout=30) as s:
+        s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n" + b"X-Pad: " + b"a" * 70_000 + b"\r\n\r\n")
+        assert read_all(s).startswith(b"HTTP/1.1 400")
+
+
+def test_connections_past_the_limit_are_refused_and_the_server_recovers(guarded_server):
+    port, url = guarded_server
+    idle = [socket.create_connection(("127.0.0.1", port), timeout=30) for _ in range(16)]
+    try:
+        time.sleep(0.1)
+        with socket.create_connection(("127.0.0.1", port), timeout=30) as extra:
+            assert read_all(extra).startswith(b"HTTP/1.1 503")
+    finally:
+        for s in idle:
+            s.close()
+    deadline = time.monotonic() + 30  # a hang guard only
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(url + "/healthz", timeout=5).status_code == 200:
+                break
+        except httpx.HTTPError:
+            time.sleep(0.05)
+    assert httpx.get(url + "/healthz", timeout=5).status_code == 200
+
+
+def test_a_stalled_multipart_upload_spools_nothing_to_disk(tmp_path, monkeypatch):
+    spool = tmp_path / "tmp"
+    spool.mkdir()
+    monkeypatch.setenv("TMPDIR", str(spool))
+    proc, url = start_server("--body-timeout-ms", "1500")
+    try:
+        port = int(url.rsplit(":", 1)[1])
+        boundary = "zr-boundary"
+        head = (f"--{boundary}\r\nContent-Disposition: form-data; name=\"scene\"\r\n\r\n{{}}\r\n"
+                f"--{boundary}\r\nContent-Disposition: form-data; name=\"big.obj\"; filename=\"big.obj\"\r\n\r\n").encode()
+        with socket.create_connection(("127.0.0.1", port), timeout=30) as s:  # a hang guard only
+            s.sendall(f"POST /render HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary={boundary}\r\n"
+                      f"Content-Length: {len(head) + 20_000_000}\r\n\r\n".encode() + head + b"v 0 0 0\n" * 1_000_000)
+            assert list(spool.iterdir()) == []  # 8 MB arrived and nothing was written to disk
+            reply = read_all(s)
+        assert reply.startswith(b"HTTP/1.1 408")
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+# ---- memory is given back -------------------------------------------------------------------
+
+def resident_mib(pid: int) -> float:
+    import os
+    return int(open(f"/proc/{pid}/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def test_memory_is_given_back_after_big_requests():
+    # A million colors leave ~150 MiB of small freed blocks in the work thread's arena, which
+    # glibc keeps; past trim_above_bytes over idle they are given back (malloc_trim).
+    proc, url = start_server("--trim-above-bytes", str(32 << 20), "--max-side", "8192")
+    try:
+        assert httpx.post(url + "/convert", json={"from": "rgb", "to": "yiq", "values": [[1, 0, 0]]}).status_code == 200
+        assert httpx.post(url + "/render", json={"width": 64, "height": 64}, timeout=60).status_code == 200
+        idle = resident_mib(proc.pid)
+        colors = json.dumps({"from": "rgb", "to": "hsv", "values": [[0.1234567, 0.7654321, 0.5]] * 1_000_000})
+        r = httpx.post(url + "/convert", content=colors, headers={"content-type": "application/json"}, timeout=120)
+        assert r.status_code == 200
+        after_convert = resident_mib(proc.pid)
+        big = {"width": 4000, "height": 4000, "objects": [{"primitive": {"type": "sphere", "segments": 256, "rings": 128}}]}
+        assert httpx.post(url + "/render", json=big, params={"format": "exr"}, timeout=120).status_code == 200
+        after_render = resident_mib(proc.pid)
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    print(f"\nidle {idle:.0f} MiB; after a million colors {after_convert:.0f}, after a 4000x4000 EXR {after_render:.0f}")
+    assert after_convert - idle < 100 and after_render - idle < 100

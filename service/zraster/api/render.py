@@ -13,7 +13,7 @@ from fastapi.responses import Response
 from ..image import FORMATS, PNG_COMPRESSION, ImageWriter, depth_png, encode
 from ..mesh_files import MeshFileError, MeshFileTooLarge, bounded_file
 from ..render import Cancel, render_result
-from ..scene import load
+from ..scene import SceneError, load
 from .deps import scene_body, settings_of, watching, work_of
 from .errors import WORK_ERRORS, ApiError
 from .settings import Settings
@@ -63,7 +63,12 @@ def render_scene(body: bytes, files: dict, settings: Settings, cancel: Cancel, f
     """Read and render the scene, and encode the image: on a work thread, under the budget."""
     threads = min(settings.render_threads, 256)
     start = time.perf_counter()
-    scene = load(body, settings.limits(), files=bounded_files(files, settings, cancel), cancel=cancel)
+    try:
+        scene = load(body, settings.limits(), files=bounded_files(files, settings, cancel), cancel=cancel)
+    except SceneError:
+        raise
+    except ValueError as e:  # load's input errors are ValueErrors (e.g. an integer past Python's digit limit)
+        raise ApiError(422, "invalid_scene", f"scene: {e}"[:300]) from None
     parsed = time.perf_counter()
     if format == "exr" or aov == "depth":
         result = render_result(scene, cancel=cancel, threads=threads, linear=format == "exr" and aov != "depth",

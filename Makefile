@@ -7,7 +7,7 @@ PORT ?= 8000
 PY := $(VENV)/bin/python
 SOURCES := $(shell find core service -type f -not -path '*/__pycache__/*') CMakeLists.txt pyproject.toml
 
-.PHONY: serve test deps core-test pytest sanitize fuzz fuzz-slice stress openapi bench bench-speed load clean
+.PHONY: serve test deps core-test pytest sanitize fuzz fuzz-slice stress openapi bench bench-speed load attack clean
 
 serve: deps
 	$(VENV)/bin/zraster serve --host $(HOST) --port $(PORT)
@@ -68,6 +68,10 @@ bench: deps
 
 load: deps
 	$(PY) -m bench.load --out docs
+
+# The hostile requests of issue 29, full size, against a server under prlimit --as: a table.
+attack: deps
+	$(PY) -m bench.attack
 
 bench-speed: deps
 	scripts/install-system-deps.sh speed

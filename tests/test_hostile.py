@@ -300,3 +300,25 @@ def test_memory_is_given_back_after_big_requests():
         proc.wait(10)
     print(f"\nidle {idle:.0f} MiB; after a million colors {after_convert:.0f}, after a 4000x4000 EXR {after_render:.0f}")
     assert after_convert - idle < 100 and after_render - idle < 100
+
+
+def test_bodies_held_at_once_are_bounded():
+    # A stalled upload holds its declared length until its body timeout; the next body past
+    # the sum is a 503 at once, a small one still renders.
+    proc, url = start_server("--max-bodies-bytes", "1000000", "--body-timeout-ms", "20000")
+    try:
+        port = int(url.rsplit(":", 1)[1])
+        with socket.create_connection(("127.0.0.1", port), timeout=30) as stalled:
+            stalled.sendall(b"POST /render HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                            b"Content-Length: 900000\r\n\r\n{")
+            time.sleep(0.2)
+            r = post(url, b'{"width": 8, "height": 8}' + b" " * 200_000)
+            assert r.status_code == 503 and r.json()["error"] == "busy" and r.headers["retry-after"] == "1"
+            assert post(url, b'{"width": 8, "height": 8}').status_code == 200
+        deadline = time.monotonic() + 30  # a hang guard only: the stalled body is given back when it leaves
+        while post(url, b'{"width": 8, "height": 8}' + b" " * 200_000).status_code == 503:
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+    finally:
+        proc.terminate()
+        proc.wait(10)

@@ -17,7 +17,7 @@ from fastapi.openapi.utils import get_openapi
 
 from . import __version__, schema
 from .api import convert, render, static
-from .api.deps import Work
+from .api.deps import BodyMemory, Work
 from .api.errors import install_handlers
 from .api.memory import reuse_freed_memory, startup_heap_frozen
 from .api.settings import Settings
@@ -51,6 +51,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="Render a JSON scene to an image with the lecture's z-buffer pipeline; "
                               "convert colors between models.")
     app.state.settings = settings
+    app.state.bodies = BodyMemory(settings.max_bodies_bytes)
     app.openapi = lambda: _openapi(app)
     install_handlers(app)
     for router in (render.router, convert.router, static.router):

@@ -40,9 +40,40 @@ def _declared_length(request: Request, cap: int, *, required: bool) -> int | Non
     return int(declared)
 
 
-async def _read_body(request: Request, cap: int, length: int | None) -> bytes:
-    """The whole body as bytes, once, within cap bytes and the body timeout (408)."""
+class BodyMemory:
+    """The bytes held by request bodies from their first byte to their response: a slow client
+    may hold its body for the whole body timeout, and a read body waits for a slot, so all of
+    them at once must not add up past max_bodies_bytes (503)."""
+
+    def __init__(self, cap: int):
+        self.cap, self.held = cap, 0
+
+    @asynccontextmanager
+    async def holding(self):
+        """A hold(n) that takes n more bytes; all it took are given back on leaving."""
+        taken = 0
+
+        def hold(n: int) -> None:
+            nonlocal taken
+            if self.held + n > self.cap:
+                raise ApiError(503, "busy", f"the request bodies in the server hold {self.held} bytes; {n} more "
+                                            f"would pass the limit of {self.cap}; retry shortly",
+                               headers={"Retry-After": "1"})
+            self.held += n
+            taken += n
+
+        try:
+            yield hold
+        finally:
+            self.held -= taken
+
+
+async def _read_body(request: Request, cap: int, length: int | None, hold: Callable[[int], None]) -> bytes:
+    """The whole body as bytes, once, within cap bytes, the body timeout (408) and the memory
+    of all bodies (hold: 503)."""
     timeout_ms = settings_of(request).body_timeout_ms
+    held = length or 0
+    hold(held)  # a declared length is held from the start
     chunks, size = [], 0
     try:
         async with asyncio.timeout(timeout_ms / 1000):
@@ -52,6 +83,9 @@ async def _read_body(request: Request, cap: int, length: int | None) -> bytes:
                     raise ApiError(413, "too_large", f"the body exceeds the limit of {cap} bytes")
                 if length is not None and size > length:
                     raise ApiError(422, "invalid_request", f"body: longer than its Content-Length of {length} bytes")
+                if size > held:
+                    hold(size - held)
+                    held = size
                 chunks.append(chunk)
     except TimeoutError:
         raise ApiError(408, "body_timeout", f"the body did not arrive within {timeout_ms} ms") from None
@@ -70,27 +104,36 @@ def _require_json(request: Request) -> None:
                        f"the body must be JSON (Content-Type: application/json), got {content_type[:80] or 'no Content-Type'}")
 
 
-async def convert_body(request: Request) -> bytes:
+async def convert_body(request: Request):
     """A /convert or /convert/diagram body: JSON within max_convert_bytes."""
     _require_json(request)
     cap = settings_of(request).max_convert_bytes
-    return await _read_body(request, cap, _declared_length(request, cap, required=False))
+    length = _declared_length(request, cap, required=False)
+    async with request.app.state.bodies.holding() as hold:
+        yield await _read_body(request, cap, length, hold)
 
 
-async def scene_body(request: Request) -> tuple[bytes, dict[str, bytes]]:
+async def scene_body(request: Request):
     """The scene JSON and any mesh files: a JSON body, or multipart/form-data with a part
     named scene and one part per mesh file (objects name them as {"mesh": {"file": ...}}).
     Never parsed here: zraster.load reads the scene."""
     cap = settings_of(request).max_body_bytes
     content_type = request.headers.get("content-type", "")
-    if content_type.split(";")[0].strip().lower() != "multipart/form-data":
+    multipart = content_type.split(";")[0].strip().lower() == "multipart/form-data"
+    if not multipart:
         _require_json(request)
-        return await _read_body(request, cap, _declared_length(request, cap, required=False)), {}
-    length = _declared_length(request, cap, required=True)
-    parts = multipart_parts(await _read_body(request, cap, length), content_type)
-    if "scene" not in parts:
-        raise ApiError(422, "invalid_request", "scene: a multipart body needs a part named scene", "scene")
-    return parts.pop("scene"), parts
+    length = _declared_length(request, cap, required=multipart)
+    async with request.app.state.bodies.holding() as hold:
+        body = await _read_body(request, cap, length, hold)
+        if not multipart:
+            yield body, {}
+            return
+        hold(len(body))  # the parts are a copy
+        parts = multipart_parts(body, content_type)
+        del body
+        if "scene" not in parts:
+            raise ApiError(422, "invalid_request", "scene: a multipart body needs a part named scene", "scene")
+        yield parts.pop("scene"), parts
 
 
 def multipart_parts(body: bytes, content_type: str) -> dict[str, bytes]:

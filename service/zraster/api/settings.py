@@ -15,6 +15,7 @@ class Settings:
 
     # the request
     max_body_bytes: int = 128 * 1024 * 1024
+    max_bodies_bytes: int = 512 * 1024 * 1024  # all the bodies being read at once: more is a 503
     max_convert_bytes: int = 32 * 1024 * 1024  # a /convert or /convert/diagram body
     max_convert_rows: int = 1_000_000  # colors in one /convert body
     # the scene's cost model (zraster.Limits)
@@ -58,6 +59,7 @@ class Settings:
 
 FLAGS = {  # the help of each `zraster serve` flag
     "max_body_bytes": "largest request body",
+    "max_bodies_bytes": "all the request bodies being read at once; past it a new body is a 503",
     "max_convert_bytes": "largest /convert or /convert/diagram body",
     "max_convert_rows": "most colors in one /convert body",
     "max_side": "largest width or height",

@@ -60,44 +60,53 @@ def resident_mb(pid: int) -> float:
 
 
 class Watch:
-    """The peak resident memory of pid and the /healthz latencies while an attack runs."""
+    """The peak resident memory of pid (VmHWM, reset first) and the /healthz latencies, polled
+    by a process of its own (so that this one's work does not delay them), while an attack runs."""
 
     def __init__(self, pid: int, url: str):
-        self.pid, self.url = pid, url
-        self.peak, self.health, self._stop = 0.0, [], threading.Event()
+        self.pid, self.url, self.peak, self.health = pid, url, 0.0, []
 
     def __enter__(self):
-        self._threads = [threading.Thread(target=self._memory), threading.Thread(target=self._healthz)]
-        for t in self._threads:
-            t.start()
+        Path(f"/proc/{self.pid}/clear_refs").write_text("5")  # resets the peak resident size
+        self._poller = subprocess.Popen([sys.executable, "-m", "bench.attack", "--poll", self.url],
+                                        stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        self._poller.stdout.readline()  # it has started
         return self
 
     def __exit__(self, *exc):
-        self._stop.set()
-        for t in self._threads:
-            t.join()
-
-    def _memory(self):
-        while not self._stop.is_set():
-            self.peak = max(self.peak, resident_mb(self.pid))
-            time.sleep(0.01)
-
-    def _healthz(self):
-        with httpx.Client(timeout=5) as c:
-            while not self._stop.is_set():
-                start = time.perf_counter()
-                try:
-                    ok = c.get(self.url + "/healthz").status_code == 200
-                except httpx.HTTPError:
-                    ok = False
-                self.health.append(time.perf_counter() - start if ok else 5.0)
-                self._stop.wait(0.05)
+        out, _ = self._poller.communicate(b"", timeout=60)  # its stdin closes: it stops and reports
+        self.health = json.loads(out)
+        self.peak = peak_mb(self.pid)
 
     def p95(self) -> float:
         if not self.health:
             return 0.0
         ordered = sorted(self.health)
         return ordered[min(len(ordered) - 1, int(0.95 * len(ordered)))]
+
+
+def peak_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1e3
+    return 0.0
+
+
+def poll(url: str) -> None:
+    """GET /healthz every 50 ms until stdin closes; print the latencies (5 s for a failure)."""
+    stop, latencies = threading.Event(), []
+    threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
+    print("polling", flush=True)
+    with httpx.Client(timeout=5) as c:
+        while not stop.is_set():
+            start = time.perf_counter()
+            try:
+                ok = c.get(url + "/healthz").status_code == 200
+            except httpx.HTTPError:
+                ok = False
+            latencies.append(time.perf_counter() - start if ok else 5.0)
+            stop.wait(0.05)
+    print(json.dumps(latencies))
 
 
 # ---- bodies --------------------------------------------------------------------------------
@@ -206,18 +215,24 @@ class Attacks:
         self.url, self.port, self.budget_s = url, port, budget_s
         self.http = httpx.Client(timeout=max(120.0, 3 * budget_s))
 
-    def post(self, path: str, *, json_body=None, content: bytes | None = None, files=None, params=None) -> str:
+    def post(self, path: str, *, json_body=None, content: bytes | None = None, files=None, params=None):
+        """The request built now (its body encoded), sent when the returned function is called."""
         if json_body is not None:
             content = json.dumps(json_body).encode()
         headers = {"content-type": "application/json"} if files is None else None
-        r = self.http.post(self.url + path, content=content, files=files, params=params, headers=headers)
-        return str(r.status_code)
+        request = self.http.build_request("POST", self.url + path, content=content, files=files, params=params,
+                                          headers=headers)
+        if files is not None:
+            request.read()  # the multipart body encoded now
+        return lambda: str(self.http.send(request).status_code)
 
-    def raw(self, data: bytes, timeout: float = 60) -> str:
-        with socket.create_connection(("127.0.0.1", self.port), timeout=timeout) as s:
-            s.sendall(data)
-            reply = s.recv(64)
-        return reply.split(b"\r\n", 1)[0].split(b" ")[1].decode() if reply.startswith(b"HTTP/") else "closed"
+    def raw(self, data: bytes, timeout: float = 60):
+        def send() -> str:
+            with socket.create_connection(("127.0.0.1", self.port), timeout=timeout) as s:
+                s.sendall(data)
+                reply = s.recv(64)
+            return reply.split(b"\r\n", 1)[0].split(b" ")[1].decode() if reply.startswith(b"HTTP/") else "closed"
+        return send
 
     # mesh files
     def glb_bufferless_1e7(self):
@@ -258,20 +273,20 @@ class Attacks:
         return self.post("/render", json_body=point_lights(100_000, 256, 256))
 
     def two_light_bombs_then_a_small_render(self):
-        bomb = json.dumps(area_light(1024, 1024, 400, 16)).encode()
-        answers = {}
-
-        def heavy(i):
-            answers[i] = self.post("/render", content=bomb)
-
-        threads = [threading.Thread(target=heavy, args=(i,)) for i in range(2)]
-        for t in threads:
-            t.start()
-        time.sleep(0.5)
+        bombs = [self.post("/render", json_body=area_light(1024, 1024, 400, 16)) for _ in range(2)]
         small = self.post("/render", json_body={"width": 32, "height": 32})
-        for t in threads:
-            t.join()
-        return f"{answers[0]},{answers[1]};small {small}"
+
+        def send() -> str:
+            answers = {}
+            threads = [threading.Thread(target=lambda i=i: answers.__setitem__(i, bombs[i]())) for i in range(2)]
+            for t in threads:
+                t.start()
+            time.sleep(0.5)
+            third = small()
+            for t in threads:
+                t.join()
+            return f"{answers[0]},{answers[1]};small {third}"
+        return send
 
     # huge integers
     def int_5000_digits_width(self):
@@ -314,42 +329,46 @@ class Attacks:
 
     # connections
     def slowloris_200_connections(self):
-        socks = []
-        for _ in range(200):
-            s = socket.create_connection(("127.0.0.1", self.port), timeout=60)
-            s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n")
-            socks.append(s)
-        start, closed = time.monotonic(), 0
-        try:
-            while time.monotonic() - start < 30 and closed < len(socks):
-                closed = sum(_cut_off(s) for s in socks)
-                time.sleep(0.5)
-        finally:
-            for s in socks:
-                s.close()
-        return f"{closed}/200 cut off"
+        def send() -> str:
+            socks = []
+            for _ in range(200):
+                s = socket.create_connection(("127.0.0.1", self.port), timeout=60)
+                s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n")
+                socks.append(s)
+            start, closed = time.monotonic(), 0
+            try:
+                while time.monotonic() - start < 30 and closed < len(socks):
+                    closed = sum(_cut_off(s) for s in socks)
+                    time.sleep(0.5)
+            finally:
+                for s in socks:
+                    s.close()
+            return f"{closed}/200 cut off"
+        return send
 
     def idle_connections_3000(self):
-        soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
-        resource.setrlimit(resource.RLIMIT_NOFILE, (min(hard, 8192), hard))
-        socks, refused = [], 0
-        try:
-            for _ in range(3000):
-                socks.append(socket.create_connection(("127.0.0.1", self.port), timeout=30))
+        def send() -> str:
+            soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+            resource.setrlimit(resource.RLIMIT_NOFILE, (min(hard, 8192), hard))
+            socks, refused = [], 0
+            try:
+                for _ in range(3000):
+                    socks.append(socket.create_connection(("127.0.0.1", self.port), timeout=30))
+                time.sleep(1)
+                for s in socks[-100:]:
+                    s.setblocking(False)
+                    try:
+                        refused += s.recv(64).startswith(b"HTTP/1.1 503")
+                    except BlockingIOError:
+                        pass
+                fresh = self.http.get(self.url + "/healthz").status_code
+            finally:
+                for s in socks:
+                    s.close()
             time.sleep(1)
-            for s in socks[-100:]:
-                s.setblocking(False)
-                try:
-                    refused += s.recv(64).startswith(b"HTTP/1.1 503")
-                except BlockingIOError:
-                    pass
-            fresh = self.http.get(self.url + "/healthz").status_code
-        finally:
-            for s in socks:
-                s.close()
-        time.sleep(1)
-        after = self.http.get(self.url + "/healthz").status_code
-        return f"last 100: {refused} 503; healthz {fresh}, after {after}"
+            after = self.http.get(self.url + "/healthz").status_code
+            return f"last 100: {refused} 503; healthz {fresh}, after {after}"
+        return send
 
     def stalled_multipart_upload(self):
         boundary = "zr"
@@ -363,19 +382,21 @@ class Attacks:
         body = json.dumps({"width": 1024, "height": 768, "render": {"samples": 16},
                            "lights": [{"type": "point", "position": [2, 3, 4]}],
                            "objects": [{"primitive": {"type": "sphere", "segments": 64, "rings": 32}}]}).encode()
-        answers = []
 
-        def one():
+        def one(answers):
             with httpx.Client(timeout=120) as c:
                 answers.append(c.post(self.url + "/render", content=body,
                                       headers={"content-type": "application/json"}).status_code)
 
-        threads = [threading.Thread(target=one) for _ in range(60)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-        return ",".join(f"{n}x{code}" for code, n in sorted({c: answers.count(c) for c in answers}.items()))
+        def send() -> str:
+            answers = []
+            threads = [threading.Thread(target=one, args=(answers,)) for _ in range(60)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            return ",".join(f"{n}x{code}" for code, n in sorted({c: answers.count(c) for c in answers}.items()))
+        return send
 
     # at the limits (figures for docs/deploy.md)
     def at_max_samples_4096x4096(self):
@@ -401,8 +422,8 @@ class Attacks:
                                                "lights": [{"type": "point", "position": [0, 0, 5]}],
                                                "objects": [{"mesh": {"positions": b64(positions), "triangles": b64(triangles)}}]})
 
-    def at_max_lit_samples(self):  # 2e9: 488 x 64 x 1 x 65536 points, every sample lit
-        return self.post("/render", json_body=area_light(256, 256, 488, 64))
+    def at_max_lit_samples(self):  # 476 x 64 x 1 x 65536 points: 2.0e9, every sample lit
+        return self.post("/render", json_body=area_light(256, 256, 476, 64))
 
 
 def _cut_off(s: socket.socket) -> bool:
@@ -438,7 +459,11 @@ def main(argv=None) -> int:
     p.add_argument("--budget-ms", type=int, default=10_000, help="the server's --render-timeout-ms")
     p.add_argument("--as-bytes", type=int, default=8 << 30, help="the server's address-space cap (prlimit --as)")
     p.add_argument("--only", nargs="*", help="run only these attacks")
+    p.add_argument("--poll", help=argparse.SUPPRESS)  # the /healthz poller's own process
     args = p.parse_args(argv)
+    if args.poll:
+        poll(args.poll)
+        return 0
     names = [n for n in vars(Attacks) if not n.startswith("_") and n not in ("post", "raw")]
     if args.only:
         names = [n for n in names if n in args.only]
@@ -457,11 +482,12 @@ def main(argv=None) -> int:
                   f"idle RSS {resident_mb(proc.pid):.0f} MB")
             print(f"{'attack':38} {'status':34} {'seconds':>8} {'peak MB':>8} {'healthz p95':>12}  verdict")
             for name in names:
+                send = getattr(attacks, name)()  # the request is built before the clock starts
                 idle = resident_mb(proc.pid)
                 with Watch(proc.pid, url) as watch:
                     start_s = time.perf_counter()
                     try:
-                        status = getattr(attacks, name)()
+                        status = send()
                     except (httpx.HTTPError, OSError) as e:
                         status = f"error {type(e).__name__}"
                     seconds = time.perf_counter() - start_s

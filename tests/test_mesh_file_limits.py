@@ -15,7 +15,7 @@ from fastapi.testclient import TestClient
 
 import zraster
 from zraster.app import Settings, create_app
-from zraster.mesh_files import MAX_GLB_NODES, MeshFileError, MeshFileTooLarge, read_mesh_file
+from zraster.mesh_files import MAX_GLB_JSON_BYTES, MAX_GLB_NODES, MeshFileError, MeshFileTooLarge, read_mesh_file
 
 SHAPES = {"icosphere": trimesh.creation.icosphere(subdivisions=2), "box": trimesh.creation.box(),
           "cylinder": trimesh.creation.cylinder(0.5, 2, sections=17), "torus": trimesh.creation.torus(1, 0.3)}
@@ -175,6 +175,14 @@ def test_too_many_nodes_are_refused_before_trimesh_walks_them():
         read_mesh_file("nodes.glb", box_glb(lambda h: h.update(nodes=[{}] * (MAX_GLB_NODES + 1))), max_triangles=100)
 
 
+def test_a_json_chunk_past_its_limit_is_refused_before_it_is_parsed():
+    header, binary = chunks_of(exported(SHAPES["box"], "glb"))
+    text = json.dumps(header).encode()
+    text = text[:-1] + b',"extras": "' + b"x" * MAX_GLB_JSON_BYTES + b'"}'
+    with pytest.raises(MeshFileTooLarge, match=f"declares a JSON chunk of \\d+ bytes, over the limit of {MAX_GLB_JSON_BYTES}"):
+        read_mesh_file("big.glb", glb(text, binary), max_triangles=100)
+
+
 def test_binary_stl_triangle_count_against_the_limit_and_the_file_size():
     data = exported(SHAPES["icosphere"], "stl")  # 320 triangles
     with pytest.raises(MeshFileTooLarge, match="declares 320 triangles, over the limit of 100"):
@@ -200,6 +208,8 @@ def test_obj_face_lines_against_the_limit():
     data = exported(SHAPES["icosphere"], "obj")
     with pytest.raises(MeshFileTooLarge, match="declares 320 triangles, over the limit of 300"):
         read_mesh_file("ball.obj", data, max_triangles=300, max_vertices=10**6)
+    with pytest.raises(MeshFileTooLarge, match="declares 162 vertices, over the limit of 100"):
+        read_mesh_file("ball.obj", data, max_triangles=1000, max_vertices=100)
 
 
 def test_a_set_cancel_stops_before_reading():

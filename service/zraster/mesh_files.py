@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import io
 import json
-import re
 import struct
 
 import numpy as np
@@ -22,6 +21,8 @@ from ._core import RenderCancelled
 KINDS = ("obj", "stl", "ply", "glb")
 # A GLB's scene graph is walked by trimesh in Python: ~0.3 ms a node.
 MAX_GLB_NODES = 20_000
+# json.loads holds the GIL throughout: ~10 ms a MiB, which /healthz would wait behind.
+MAX_GLB_JSON_BYTES = 4 << 20
 _GLB_MAGIC, _JSON_CHUNK, _BIN_CHUNK = 0x46546C67, 0x4E4F534A, 0x004E4942
 _COMPONENT_BYTES = {5120: 1, 5121: 1, 5122: 2, 5123: 2, 5125: 4, 5126: 4}
 _TYPE_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
@@ -121,17 +122,15 @@ def _read_with_trimesh(name: str, kind: str, data: bytes, bound: _Bound):
 
 # --- OBJ: text, so its length bounds what it holds; its v and f lines are counted first.
 
-_OBJ_VERTEX = re.compile(rb"^[ \t]*v[ \t]", re.MULTILINE)
-_OBJ_FACE = re.compile(rb"^[ \t]*f[ \t]", re.MULTILINE)
-
-
-def _count(pattern: re.Pattern, data: bytes) -> int:
-    return sum(1 for _ in pattern.finditer(data))
+def _lines_starting(data: bytes, word: bytes) -> int:
+    """Lines that start with word and a space or tab (one pass of bytes.count each: a regex
+    over 100 MB would hold the GIL for seconds); trimesh reads no indented ones either."""
+    return sum(data.count(b"\n" + word + gap) + data.startswith(word + gap) for gap in (b" ", b"\t"))
 
 
 def _bound_obj(data: bytes, bound: _Bound) -> None:
-    bound.vertices(_count(_OBJ_VERTEX, data))
-    bound.triangles(_count(_OBJ_FACE, data))  # each face line is one triangle at least
+    bound.vertices(_lines_starting(data, b"v"))
+    bound.triangles(_lines_starting(data, b"f"))  # each face line is one triangle at least
 
 
 # --- STL: binary when 84 + 50 n bytes long with n in its header, as trimesh decides; else text.
@@ -234,6 +233,9 @@ def _glb_chunks(data: bytes, bound: _Bound) -> tuple[dict, bytes]:
     json_length, json_type = struct.unpack_from("<II", data, 12)
     if json_type != _JSON_CHUNK or 20 + json_length > len(data):
         raise bound.error(f"the first chunk must be JSON within the file (declares {json_length} bytes)")
+    if json_length > MAX_GLB_JSON_BYTES:
+        raise MeshFileTooLarge(f"{bound.name!r}: declares a JSON chunk of {json_length} bytes, over the limit of "
+                               f"{MAX_GLB_JSON_BYTES}")
     try:
         header = json.loads(data[20:20 + json_length], parse_constant=_refuse_constant)
     except ValueError as e:  # bad text, NaN, or an integer past Python's digit limit

@@ -422,6 +422,21 @@ class Attacks:
                                                "lights": [{"type": "point", "position": [0, 0, 5]}],
                                                "objects": [{"mesh": {"positions": b64(positions), "triangles": b64(triangles)}}]})
 
+    def at_max_samples_4096x4096_exr(self):
+        return self.post("/render", params={"format": "exr"},
+                         json_body={"width": 4096, "height": 4096, "lights": [{"type": "point", "position": [0, 0, 5]}],
+                                    "objects": [{"primitive": {"type": "plane", "size": 4}}]})
+
+    def at_max_light_points_1m(self):  # 1024 x 1024 points lighting one pixel
+        return self.post("/render", json_body=area_light(1024, 1024, 1, 1))
+
+    def at_max_body_128mib(self):
+        return self.post("/render", content=b'{"width": 8, "height": 8' + b" " * (128 * 2**20 - 27) + b"}")
+
+    def at_max_convert_rows_100k(self):
+        return self.post("/convert", json_body={"from": "rgb", "to": "lab",
+                                                "values": [[0.1234567890123, 0.9876543210987, 0.5]] * 100_000})
+
     def at_max_lit_samples(self):  # 476 x 64 x 1 x 65536 points: 2.0e9, every sample lit
         return self.post("/render", json_body=area_light(256, 256, 476, 64))
 

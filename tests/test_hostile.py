@@ -283,7 +283,8 @@ def resident_mib(pid: int) -> float:
 def test_memory_is_given_back_after_big_requests():
     # A million colors leave ~150 MiB of small freed blocks in the work thread's arena, which
     # glibc keeps; past trim_above_bytes over idle they are given back (malloc_trim).
-    proc, url = start_server("--trim-above-bytes", str(32 << 20), "--max-side", "8192")
+    proc, url = start_server("--trim-above-bytes", str(32 << 20), "--max-side", "8192", "--max-convert-rows", "1000000",
+                             "--max-convert-bytes", str(64 << 20))
     try:
         assert httpx.post(url + "/convert", json={"from": "rgb", "to": "yiq", "values": [[1, 0, 0]]}).status_code == 200
         assert httpx.post(url + "/render", json={"width": 64, "height": 64}, timeout=60).status_code == 200

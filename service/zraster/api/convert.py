@@ -15,6 +15,7 @@ from .render import request_body
 from .settings import Settings
 
 router = APIRouter()
+_ROWS_A_PIECE = 4096
 _MAX_DIGITS = 4300  # Python's own int-digit limit: a longer integer is refused, not a 500
 
 
@@ -85,7 +86,11 @@ def converted(body: bytes) -> bytes:
         out = convert(doc["values"], doc["from"], doc["to"])
     except ValueError as e:
         raise ApiError(422, "invalid_request", str(e), field_of(str(e))) from None
-    return json.dumps({"values": out.tolist()}, separators=(",", ":")).encode()
+    rows = out.tolist()
+    # In pieces: one json.dumps of every row would hold the GIL, and /healthz, for its whole length.
+    pieces = (json.dumps(rows[i:i + _ROWS_A_PIECE], separators=(",", ":"))[1:-1]
+              for i in range(0, len(rows), _ROWS_A_PIECE))
+    return ('{"values":[' + ",".join(pieces) + "]}").encode()
 
 
 def diagram(body: bytes) -> bytes:

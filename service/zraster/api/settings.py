@@ -16,8 +16,8 @@ class Settings:
     # the request
     max_body_bytes: int = 128 * 1024 * 1024
     max_bodies_bytes: int = 512 * 1024 * 1024  # all the bodies being read at once: more is a 503
-    max_convert_bytes: int = 32 * 1024 * 1024  # a /convert or /convert/diagram body
-    max_convert_rows: int = 1_000_000  # colors in one /convert body
+    max_convert_bytes: int = 8 * 1024 * 1024  # a /convert or /convert/diagram body
+    max_convert_rows: int = 100_000  # colors in one /convert body
     # the scene's cost model (zraster.Limits)
     max_side: int = 8192
     max_samples: int = 4096 * 4096  # width * height * render.samples

@@ -402,3 +402,22 @@ def test_depth_aov_as_float_exr_and_16_bit_png(client):
     np.testing.assert_array_equal(gray[hit], np.floor((expected[hit] - 1) / 10 * 65535 + 0.5).astype(np.uint16))
     assert (gray[~hit] == 65535).all()
     assert client.post("/render?format=tiff&aov=depth", json=doc).json()["field"] == "query.aov"
+
+
+def test_every_limit_is_a_serve_flag_and_an_environment_variable():
+    from dataclasses import fields
+
+    names = [f.name for f in fields(Settings)]
+    args = cli.parser().parse_args(["serve", *[f"--{name.replace('_', '-')}=7" for name in names]])
+    assert all(getattr(args, name) == 7 for name in names)
+    s = Settings.from_env({f"ZRASTER_{name.upper()}": "7" for name in names})
+    assert all(getattr(s, name) == 7 for name in names)
+    assert (s.limits().max_light_points, s.limits().max_lit_samples) == (7, 7)
+    with pytest.raises(ValueError, match="ZRASTER_MAX_SIDE: expected an integer"):
+        Settings.from_env({"ZRASTER_MAX_SIDE": "9" * 5000})
+
+
+def test_serve_refuses_a_bad_limit_before_starting():
+    run = subprocess.run([sys.executable, "-m", "zraster", "serve", "--max-connections", "0"],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and "ZRASTER_MAX_CONNECTIONS: must be >= 1" in run.stderr

@@ -107,16 +107,17 @@ def test_bands_no_triangle_touches_are_cleared_not_rendered():
 
 
 def test_the_color_endpoint_never_touches_the_renderer(monkeypatch):
+    import zraster.api.render
     import zraster.app
 
     calls = []
-    real = zraster.app.render_result
+    real = zraster.api.render.render_result
 
     def spy(*args, **kwargs):
         calls.append(1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(zraster.app, "render_result", spy)
+    monkeypatch.setattr(zraster.api.render, "render_result", spy)
     with TestClient(zraster.app.create_app()) as client:
         assert client.post("/convert", json={"from": "rgb", "to": "lab", "values": [[1, 0, 0]]}).status_code == 200
         assert calls == []

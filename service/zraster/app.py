@@ -46,12 +46,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 yield
             finally:
                 app.state.work.close()
+                app.state.work = Work(settings)  # for a next start, or a client without the lifespan
 
     app = FastAPI(title="zraster", version=__version__, lifespan=lifespan,
                   description="Render a JSON scene to an image with the lecture's z-buffer pipeline; "
                               "convert colors between models.")
     app.state.settings = settings
     app.state.bodies = BodyMemory(settings.max_bodies_bytes)
+    app.state.work = Work(settings)  # replaced at start-up; a client that skips the lifespan uses this one
     app.openapi = lambda: _openapi(app)
     install_handlers(app)
     for router in (render.router, convert.router, static.router):

@@ -102,7 +102,8 @@ def poll(url: str) -> None:
             start = time.perf_counter()
             try:
                 ok = c.get(url + "/healthz").status_code == 200
-            except httpx.HTTPError:
+            except httpx.HTTPError as e:
+                print(f"healthz: {type(e).__name__}: {e}", file=sys.stderr)
                 ok = False
             latencies.append(time.perf_counter() - start if ok else 5.0)
             stop.wait(0.05)
@@ -350,24 +351,18 @@ class Attacks:
         def send() -> str:
             soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
             resource.setrlimit(resource.RLIMIT_NOFILE, (min(hard, 8192), hard))
-            socks, refused = [], 0
+            socks = []
             try:
                 for _ in range(3000):
                     socks.append(socket.create_connection(("127.0.0.1", self.port), timeout=30))
                 time.sleep(1)
-                for s in socks[-100:]:
-                    s.setblocking(False)
-                    try:
-                        refused += s.recv(64).startswith(b"HTTP/1.1 503")
-                    except BlockingIOError:
-                        pass
-                fresh = self.http.get(self.url + "/healthz").status_code
+                closed = sum(_closed(s) for s in socks)
+                with httpx.Client(timeout=30) as fresh:
+                    probe = fresh.get(self.url + "/healthz").status_code
             finally:
                 for s in socks:
                     s.close()
-            time.sleep(1)
-            after = self.http.get(self.url + "/healthz").status_code
-            return f"last 100: {refused} 503; healthz {fresh}, after {after}"
+            return f"{closed} closed by the server; new {probe}"
         return send
 
     def stalled_multipart_upload(self):
@@ -439,6 +434,19 @@ class Attacks:
 
     def at_max_lit_samples(self):  # 476 x 64 x 1 x 65536 points: 2.0e9, every sample lit
         return self.post("/render", json_body=area_light(256, 256, 476, 64))
+
+
+def _closed(s: socket.socket) -> bool:
+    """Whether the server has closed an idle connection."""
+    s.setblocking(False)
+    try:
+        return s.recv(64) == b""
+    except BlockingIOError:
+        return False
+    except OSError:
+        return True
+    finally:
+        s.setblocking(True)
 
 
 def _cut_off(s: socket.socket) -> bool:

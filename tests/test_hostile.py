@@ -232,24 +232,33 @@ def test_headers_past_64_kib_are_refused(guarded_server):
         assert read_all(s).startswith(b"HTTP/1.1 400")
 
 
-def test_connections_past_the_limit_are_refused_and_the_server_recovers(guarded_server):
+def test_past_the_connection_limit_a_newcomer_closes_the_longest_idle_connection(guarded_server):
     port, url = guarded_server
-    idle = [socket.create_connection(("127.0.0.1", port), timeout=30) for _ in range(16)]
+    idle = [socket.create_connection(("127.0.0.1", port), timeout=30) for _ in range(16)]  # 30 s: hang guards
     try:
         time.sleep(0.1)
-        with socket.create_connection(("127.0.0.1", port), timeout=30) as extra:
-            assert read_all(extra).startswith(b"HTTP/1.1 503")
+        with httpx.Client(timeout=30) as probe:  # a liveness probe gets in
+            assert probe.get(url + "/healthz").status_code == 200
+        assert read_all(idle[0]) == b""  # the oldest idle one was closed for it
     finally:
         for s in idle:
             s.close()
-    deadline = time.monotonic() + 30  # a hang guard only
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(url + "/healthz", timeout=5).status_code == 200:
-                break
-        except httpx.HTTPError:
-            time.sleep(0.05)
-    assert httpx.get(url + "/healthz", timeout=5).status_code == 200
+
+
+def test_past_the_connection_limit_with_every_connection_busy_a_newcomer_is_503(guarded_server):
+    port, url = guarded_server
+    busy = []
+    try:
+        for _ in range(16):  # each in the middle of a request: headers sent, body still to come
+            s = socket.create_connection(("127.0.0.1", port), timeout=30)
+            s.sendall(b"POST /render HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{")
+            busy.append(s)
+        time.sleep(0.2)
+        with socket.create_connection(("127.0.0.1", port), timeout=30) as extra:
+            assert read_all(extra).startswith(b"HTTP/1.1 503")
+    finally:
+        for s in busy:
+            s.close()
 
 
 def test_a_stalled_multipart_upload_spools_nothing_to_disk(tmp_path, monkeypatch):

@@ -3,13 +3,17 @@
 uvicorn bounds an idle keep-alive connection (timeout_keep_alive) but neither how many
 connections are open nor how long a request's line and headers may take: 20k idle
 connections used every file descriptor, and a client sending a header byte now and then
-held its connection for ever. Past max_connections a new connection is answered 503 and
-closed at once; headers not complete within header_timeout_ms close the connection (408).
+held its connection for ever. Past max_connections a new connection closes the connection
+that has been idle longest (waiting for its first request or its next one), so a new client
+such as a liveness probe always gets in while idle connections flood the server; when every
+connection is in the middle of a request, the new one is answered 503 and closed. Headers not
+complete within header_timeout_ms close the connection (408).
 """
 
 from __future__ import annotations
 
 import resource
+import time
 
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
@@ -28,18 +32,22 @@ class GuardedHttpTools(HttpToolsProtocol):
     """Its limits are the environment's (`zraster serve` sets it, and worker processes inherit it)."""
 
     settings: Settings = Settings.from_env()
-    refused = 0  # connections refused over the limit, and closed for slow headers: counters
-    timed_out = 0
-
     def connection_made(self, transport) -> None:
         super().connection_made(transport)
-        self._header_timer, self._header_bytes = None, 0
-        if len(self.connections) > self.settings.max_connections:
-            GuardedHttpTools.refused += 1
+        self._header_timer, self._header_bytes, self._idle_since = None, 0, time.monotonic()
+        if len(self.connections) > self.settings.max_connections and not self._close_longest_idle():
             transport.write(_BUSY)
             transport.close()
             return
         self._arm_header_timer()
+
+    def _close_longest_idle(self) -> bool:
+        idle = [c for c in self.connections if c is not self and getattr(c, "_idle_since", None) is not None
+                and not c.transport.is_closing()]
+        if not idle:
+            return False
+        min(idle, key=lambda c: c._idle_since).transport.close()
+        return True
 
     def _arm_header_timer(self) -> None:
         self._disarm_header_timer()
@@ -53,7 +61,6 @@ class GuardedHttpTools(HttpToolsProtocol):
     def _headers_too_slow(self) -> None:
         self._header_timer = None
         if not self.transport.is_closing():
-            GuardedHttpTools.timed_out += 1
             self.transport.write(_SLOW)
             self.transport.close()
 
@@ -78,7 +85,12 @@ class GuardedHttpTools(HttpToolsProtocol):
 
     def on_headers_complete(self) -> None:
         self._disarm_header_timer()
+        self._idle_since = None  # in a request: never closed for a newcomer
         super().on_headers_complete()
+
+    def on_response_complete(self) -> None:
+        self._idle_since = time.monotonic()
+        super().on_response_complete()
 
     def connection_lost(self, exc) -> None:
         self._disarm_header_timer()

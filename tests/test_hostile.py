@@ -69,7 +69,7 @@ def test_a_client_gone_before_its_body_ended_leaves_no_traceback(tmp_path):
         proc, url = start_server("--max-body-bytes", "2000000", log=log)
         try:
             port = int(url.rsplit(":", 1)[1])
-            for declared in (1000, 500_000):  # joined, and read into a kept mapping
+            for declared in (1000, 500_000):  # a small body and a big one
                 with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
                     s.sendall(b"POST /render HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
                               + f"Content-Length: {declared}\r\n\r\n".encode() + b'{"width": 8,' + b" " * 300)

@@ -2,9 +2,10 @@
 started under an address-space cap (prlimit --as), on 127.0.0.1 only.
 
 For each attack it prints the answer, the seconds it took, the server's peak resident memory
-over its idle level while it ran, and the p95 of /healthz polled meanwhile (every 50 ms on a
-connection of its own). It exits non-zero on any 500, a 200 past the time budget, a peak over
-idle above 1.5 GB or a /healthz p95 above 0.5 s.
+over its idle level while it ran and what stayed resident over idle 2 s after, and the p95 of
+/healthz polled meanwhile (every 50 ms on a connection of its own). It exits non-zero on any
+500, a 200 past the time budget, a peak over idle above 1.5 GB, more than 300 MB kept over
+idle, or a /healthz p95 above 0.5 s.
 
     python -m bench.attack [--budget-ms 10000] [--as-bytes 8589934592] [--only NAME ...]
 """
@@ -29,6 +30,7 @@ import httpx
 from bench.server import free_port
 
 PEAK_LIMIT_MB = 1500
+KEPT_LIMIT_MB = 300  # resident over idle, 2 s after an attack
 HEALTH_P95_LIMIT_S = 0.5
 BIG = "9" * 5000
 
@@ -464,7 +466,7 @@ def _cut_off(s: socket.socket) -> bool:
         s.setblocking(True)
 
 
-def verdict(status: str, seconds: float, peak: float, p95: float, budget_s: float) -> str:
+def verdict(status: str, seconds: float, peak: float, kept: float, p95: float, budget_s: float) -> str:
     problems = []
     if "500" in status.replace("5000", ""):
         problems.append("500")
@@ -472,6 +474,8 @@ def verdict(status: str, seconds: float, peak: float, p95: float, budget_s: floa
         problems.append("200 past the budget")
     if peak > PEAK_LIMIT_MB:
         problems.append("memory")
+    if kept > KEPT_LIMIT_MB:
+        problems.append("memory kept")
     if p95 > HEALTH_P95_LIMIT_S:
         problems.append("healthz")
     return "FAIL: " + ", ".join(problems) if problems else "ok"
@@ -503,7 +507,7 @@ def main(argv=None) -> int:
             httpx.post(url + "/render", json={"width": 64, "height": 64}, timeout=30)  # warm
             print(f"zraster serve under prlimit --as={args.as_bytes} (budget {args.budget_ms} ms), "
                   f"idle RSS {resident_mb(proc.pid):.0f} MB")
-            print(f"{'attack':38} {'status':34} {'seconds':>8} {'peak MB':>8} {'healthz p95':>12}  verdict")
+            print(f"{'attack':38} {'status':34} {'seconds':>8} {'peak MB':>8} {'after MB':>8} {'healthz p95':>12}  verdict")
             for name in names:
                 send = getattr(attacks, name)()  # the request is built before the clock starts
                 idle = resident_mb(proc.pid)
@@ -517,14 +521,16 @@ def main(argv=None) -> int:
                 if proc.poll() is not None:
                     status += f" (server died {proc.returncode})"
                 peak = max(0.0, watch.peak - idle)
-                v = verdict(status, seconds, peak, watch.p95(), budget_s)
+                time.sleep(2)  # memory given back by now
+                kept = max(0.0, resident_mb(proc.pid) - idle)
+                v = verdict(status, seconds, peak, kept, watch.p95(), budget_s)
                 if proc.poll() is not None:
                     v = "FAIL: server died"
                 failures += v != "ok"
-                print(f"{name:38} {status[:34]:34} {seconds:8.2f} {peak:8.0f} {watch.p95() * 1e3:10.1f}ms  {v}", flush=True)
+                print(f"{name:38} {status[:34]:34} {seconds:8.2f} {peak:8.0f} {kept:8.0f} {watch.p95() * 1e3:10.1f}ms  {v}",
+                      flush=True)
                 if proc.poll() is not None:
                     proc = start(port, args.as_bytes, args.budget_ms, log)
-                time.sleep(1)  # memory given back before the next one
         finally:
             proc.terminate()
             proc.wait(30)

@@ -101,6 +101,23 @@ def test_service_time_budget_is_a_504_and_the_slot_comes_back():
         assert work.running == 0
 
 
+def test_convert_has_the_time_budget_too():
+    colors = {"from": "rgb", "to": "lab", "values": [[0.25, 0.5, 0.75]] * 20_000}  # far more than 1 ms of parsing
+    with TestClient(create_app(Settings(render_timeout_ms=1))) as client:
+        r = client.post("/convert", json=colors)
+        assert r.status_code == 504 and "converting the colors" in r.json()["message"]
+    with TestClient(create_app(Settings())) as client:
+        assert client.post("/convert", json=colors).status_code == 200
+
+
+def test_work_that_ends_past_the_budget_is_a_504_not_a_late_200(monkeypatch):
+    from zraster.api import render as render_module
+
+    monkeypatch.setattr(render_module, "render_scene", lambda *args: time.sleep(0.2) or (b"", {}))
+    with TestClient(create_app(Settings(render_timeout_ms=50))) as client:  # ends within the grace, yet late
+        assert client.post("/render", json={"width": 8, "height": 8}).status_code == 504
+
+
 def test_the_budget_answers_504_even_when_the_work_cannot_be_stopped(monkeypatch):
     # Work that never looks at its Cancel (a parser that cannot be interrupted) still gets
     # its 504 once the budget and the grace have passed; its slot is held until it ends.

@@ -7,8 +7,10 @@ import json
 from fastapi import APIRouter, Depends, Request
 from fastapi.responses import Response
 
+from .._core import RenderCancelled
 from ..color import convert
 from ..diagram import chromaticity_png
+from ..render import Cancel
 from .deps import convert_body, settings_of, watching, work_of
 from .errors import WORK_ERRORS, ApiError, field_of
 from .render import request_body
@@ -80,12 +82,20 @@ def conversion_request(body: bytes, keys: tuple[str, ...]) -> dict:
     return doc
 
 
-def converted(body: bytes) -> bytes:
+def _check(cancel: Cancel) -> None:
+    if cancel.is_set:
+        raise RenderCancelled("conversion cancelled")
+
+
+def converted(body: bytes, cancel: Cancel) -> bytes:
+    """The conversion's JSON answer; stopped between its steps once cancel is set."""
     doc = conversion_request(body, ("from", "to", "values"))
+    _check(cancel)
     try:
         out = convert(doc["values"], doc["from"], doc["to"])
     except ValueError as e:
         raise ApiError(422, "invalid_request", str(e), field_of(str(e))) from None
+    _check(cancel)
     rows = out.tolist()
     # In pieces: one json.dumps of every row would hold the GIL, and /healthz, for its whole length.
     pieces = (json.dumps(rows[i:i + _ROWS_A_PIECE], separators=(",", ":"))[1:-1]
@@ -93,8 +103,9 @@ def converted(body: bytes) -> bytes:
     return ('{"values":[' + ",".join(pieces) + "]}").encode()
 
 
-def diagram(body: bytes) -> bytes:
+def diagram(body: bytes, cancel: Cancel) -> bytes:
     doc = conversion_request(body, ("from", "values"))
+    _check(cancel)
     try:
         return chromaticity_png(doc["values"], doc["from"])
     except ValueError as e:
@@ -108,7 +119,7 @@ def diagram(body: bytes) -> bytes:
 async def convert_route(request: Request, body: bytes = Depends(convert_body)) -> Response:
     _refuse_many_rows(body, settings_of(request))
     async with watching(request) as cancel:
-        data = await work_of(request).run(request, cancel, "converting the colors", converted, body)
+        data = await work_of(request).run(request, cancel, "converting the colors", converted, body, cancel)
     return Response(data, media_type="application/json")
 
 
@@ -119,5 +130,5 @@ async def convert_route(request: Request, body: bytes = Depends(convert_body)) -
 async def diagram_route(request: Request, body: bytes = Depends(convert_body)) -> Response:
     _refuse_many_rows(body, settings_of(request))
     async with watching(request) as cancel:
-        data = await work_of(request).run(request, cancel, "drawing the diagram", diagram, body)
+        data = await work_of(request).run(request, cancel, "drawing the diagram", diagram, body, cancel)
     return Response(data, media_type="image/png")

@@ -204,11 +204,13 @@ class Work:
 
     async def run(self, request: Request, cancel: Cancel, what: str, fn: Callable, *args):
         """fn(*args) on a work thread once a slot is free, stopped (cancel set) past the time
-        budget, answered 504 at the latest _GRACE_S after it; the slot is held until fn ends."""
+        budget and answered 504 then, at the latest _GRACE_S after it, even if it ends in
+        between; the slot is held until fn ends."""
         await self._slot()
         loop = asyncio.get_running_loop()
         budget_ms = self.settings.render_timeout_ms
-        timer = loop.call_later(budget_ms / 1000, cancel.set)
+        expired = asyncio.Event()
+        timer = loop.call_later(budget_ms / 1000, lambda: (expired.set(), cancel.set()))
         self.running += 1
         future = loop.run_in_executor(self.pool, self._call, fn, args)
 
@@ -221,13 +223,16 @@ class Work:
 
         future.add_done_callback(ended)
         try:
-            return await asyncio.wait_for(asyncio.shield(future), budget_ms / 1000 + _GRACE_S)
+            result = await asyncio.wait_for(asyncio.shield(future), budget_ms / 1000 + _GRACE_S)
         except (RenderCancelled, TimeoutError):
-            cancel.set()
-            if getattr(request.state, "client_gone", False):  # nobody is listening: stop, say so in the log
-                raise ApiError(499, "client_gone", f"the client closed the connection; {what} was stopped") from None
-            raise ApiError(504, "render_timeout", f"{what} took longer than the budget of {budget_ms} ms "
-                                                  "and was stopped") from None
+            result = None
+            expired.set()
+        if not expired.is_set():
+            return result
+        cancel.set()
+        if getattr(request.state, "client_gone", False):  # nobody is listening: stop, say so in the log
+            raise ApiError(499, "client_gone", f"the client closed the connection; {what} was stopped")
+        raise ApiError(504, "render_timeout", f"{what} took longer than the budget of {budget_ms} ms and was stopped")
 
     def _call(self, fn: Callable, args: tuple):
         try:

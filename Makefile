@@ -78,6 +78,10 @@ bench: deps
 load: deps
 	$(PY) -m bench.load --out $(OUT)
 
+# The hostile requests of issue 29, full size, against a server under prlimit --as: a table.
+attack: deps
+	$(PY) -m bench.attack
+
 bench-speed: deps
 	scripts/install-system-deps.sh speed
 	$(PY) -m pip install -q ".[speed]"

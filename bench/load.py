@@ -14,11 +14,9 @@ the first 100 renders against RSS after RENDERS (default 5000) varied ones. It w
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import random
 import statistics
-import subprocess
 import sys
 import threading
 import time

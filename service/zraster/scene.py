@@ -391,7 +391,7 @@ def _read(text, lent: list, limits: Limits | None, files: Mapping | None, cancel
         b.data, b.size = ffi.from_buffer(array), array.nbytes
     mesh_files: dict = {}
     failure: list = []
-    read_file = ffi.callback("zr_file_fn", _file_reader(files, mesh_files, failure), onerror=_callback_error(failure))
+    read_file = ffi.callback("zr_file_fn", _file_reader(files, mesh_files, cancel), onerror=_callback_error(failure))
     inp = ffi.new("zr_read_input *")
     inp.text, inp.length, inp.capacity = source, len(source), _readable(text, source)
     inp.buffers, inp.n_buffers = buffers, len(lent)
@@ -437,15 +437,17 @@ def _callback_error(failure: list):
     return refuse
 
 
-def _file_reader(files: Mapping | None, read: dict, failure: list):
-    """zr_file_fn: a mesh file's geometry, from the files given (bytes or a path each), read
-    by trimesh; read keeps its arrays, which the document borrows."""
+def _file_reader(files: Mapping | None, read: dict, cancel):
+    """zr_file_fn: a mesh file's geometry (_mesh_file); read keeps its arrays, which the
+    document borrows."""
     ffi, lib = _core.ffi, _core.lib
 
     def read_file(user, name, max_triangles, mesh, err) -> int:
         key = ffi.string(name).decode("utf-8", "surrogateescape")
         try:
-            geometry = _mesh_file(key, files, max_triangles)
+            geometry = _mesh_file(key, files, None if max_triangles == 2**64 - 1 else max_triangles, cancel)
+        except _core.RenderCancelled:
+            return _answer(err, lib.ZR_CANCELLED, "cancelled")
         except SceneTooLarge as e:
             return _answer(err, lib.ZR_TOO_LARGE, str(e))
         except SceneError as e:
@@ -468,7 +470,9 @@ def _answer(err, status: int, message: str) -> int:
     return status
 
 
-def _mesh_file(name: str, files: Mapping | None, max_triangles: int) -> _Geometry:
+def _mesh_file(name: str, files: Mapping | None, max_triangles: int | None, cancel) -> _Geometry:
+    """A mesh file's geometry from the files given (its bytes or a path each), read by
+    mesh_files (geometry only, its declared sizes checked first)."""
     try:
         if files is None:
             raise KeyError(name)
@@ -484,20 +488,16 @@ def _mesh_file(name: str, files: Mapping | None, max_triangles: int) -> _Geometr
                 data = f.read()
         except OSError as e:
             raise SceneError(f"cannot read {os.fspath(data)}: {e.strerror}") from None
-    kind = name.rsplit(".", 1)[1].lower()
-    import io
-    import trimesh
+    from .mesh_files import MeshFileError, MeshFileTooLarge, read_mesh_file  # here: most scenes name no file
+
     try:
-        m = trimesh.load(io.BytesIO(data), file_type=kind, process=False, force="mesh")
-        positions = np.ascontiguousarray(m.vertices, dtype=np.float64)
-        triangles = np.ascontiguousarray(m.faces, dtype=np.int64)
-    except Exception as e:  # trimesh raises many kinds for a bad file
-        raise SceneError(f"cannot read {name!r} as {kind}: {type(e).__name__}: {e}"[:200]) from None
-    if positions.ndim != 2 or positions.shape[1:] != (3,) or triangles.ndim != 2 or triangles.shape[1:] != (3,):
-        raise SceneError(f"cannot read {name!r} as {kind}: it holds no triangles")
-    if len(triangles) > max_triangles:
-        raise SceneTooLarge(f"{name!r} has {len(triangles)} triangles: the scene exceeds its limit")
-    return _Geometry((positions, triangles, None))
+        positions, triangles, normals = read_mesh_file(name, data, max_triangles=max_triangles, cancel=cancel)
+    except MeshFileTooLarge as e:
+        raise SceneTooLarge(str(e)) from None
+    except MeshFileError as e:
+        raise SceneError(str(e)) from None
+    return _Geometry((np.ascontiguousarray(positions, dtype=np.float64), np.ascontiguousarray(triangles, dtype=np.int64),
+                      normals))
 
 
 class _Folder(Mapping):
@@ -518,38 +518,6 @@ class _Folder(Mapping):
 
     def __len__(self) -> int:
         return 0
-
-
-# ---- JSON for the other endpoints -------------------------------------------------------
-
-def _reject_constant(name: str):
-    raise SceneError(f"scene: {name} is not a number in JSON")
-
-
-def _unique_keys(pairs):
-    out = {}
-    for key, value in pairs:
-        if key in out:
-            raise SceneError(f"scene: duplicate key {key!r}")
-        out[key] = value
-    return out
-
-
-def parse_json(text: str | bytes | memoryview) -> Any:
-    """JSON as the service reads a request that is not a scene (/convert, /diagram): no NaN
-    or Infinity, no duplicate keys."""
-    import json
-
-    if isinstance(text, memoryview):  # json reads no buffer but bytes and bytearray
-        text = bytes(text)
-    try:
-        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique_keys)
-    except json.JSONDecodeError as e:
-        raise SceneError(f"scene: invalid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
-    except UnicodeDecodeError as e:
-        raise SceneError(f"scene: not UTF-8 ({e.reason} at byte {e.start})") from None
-    except RecursionError:
-        raise SceneError("scene: JSON nested too deeply") from None
 
 
 def primitive_mesh(code: int, params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

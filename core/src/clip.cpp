@@ -241,13 +241,13 @@ void light_vertices(Frame &f, const std::vector<uint8_t> &sides) {
 
 bool project_vertex(const Frame &f, Vertex &v, VertexRest &r) {
     r.inv_w = 1.0 / v.cw;
-    const double x = window_x(v.cx, r.inv_w, half_window(f.width)), y = window_y(v.cy, r.inv_w, half_window(f.height));
+    const double x = window_x(v.cx, r.inv_w, half_window(f, f.width)), y = window_y(v.cy, r.inv_w, half_window(f, f.height));
     v.depth = f.camera.ortho ? ortho_depth(f, r.world.x, r.world.y, r.world.z)
                              : perspective_depth(r.inv_w, 1.0 / f.camera.far_plane);
     v.representable = representable_at(x, y, v.depth, r.inv_w);
     v.X = v.representable ? int32_t(round_half_away(x)) : 0;
     v.Y = v.representable ? int32_t(round_half_away(y)) : 0;
-    v.x = x / kSubpixel, v.y = y / kSubpixel;
+    v.x = to_pixels(f, x), v.y = to_pixels(f, y);
     return v.representable;
 }
 

@@ -38,11 +38,20 @@ inline void check_cancel(const zr_scene &s) {
     if (s.cancel && __atomic_load_n(s.cancel, __ATOMIC_RELAXED)) throw Cancelled();
 }
 
-// Sub-pixel precision of window coordinates: 8 bits, as D3D's 16.8 fixed point.
-constexpr int kSubpixelBits = 8;
-constexpr int64_t kSubpixel = int64_t(1) << kSubpixelBits;
-// Window coordinates stay within +-2^21 px, so edge functions fit in int64.
-constexpr double kGuardPixels = double(1 << 21);
+// Sub-pixel precision of window coordinates, in bits: as many as int64 edge functions allow
+// for the image's size, at most ZR_SUBPIXEL_BITS (a build option: bench.accuracy builds
+// several), never below the contract's 8 (subpixel_bits_for).
+#ifndef ZR_SUBPIXEL_BITS
+#define ZR_SUBPIXEL_BITS 16
+#endif
+constexpr int kMaxSubpixelBits = ZR_SUBPIXEL_BITS;
+static_assert(kMaxSubpixelBits >= 8 && kMaxSubpixelBits <= 16, "8 to 16 sub-pixel bits");
+// The guard band is +-2^30 subpixels, whatever the precision: snapped coordinates then stay
+// within kSubpixelLimit, the box [-L, L]^2 holds every vertex and sample, and an edge
+// function, twice a triangle's area in that box, is at most (2L)^2 < 2^63, as is each product.
+constexpr int kGuardLog2 = 30;
+constexpr double kSubpixelLimit = 1.25 * double(int64_t(1) << kGuardLog2);  // room for clipping's rounding
+static_assert(4.0 * kSubpixelLimit * kSubpixelLimit < 9.2e18 && kSubpixelLimit < 2147483647.0, "int64 edges, int32 vertices");
 constexpr uint32_t kNoTriangle = 0xffffffffu;
 // The image is drawn in bands of pixel rows.
 constexpr int kBandRows = 16, kBandRowsLog2 = 4;
@@ -121,9 +130,9 @@ std::vector<PointLight> expand_lights(const zr_light *lights, uint64_t n);
 // both. Every field is written when the vertex is made (BigVector does not zero).
 struct alignas(64) Vertex {
     double cx, cy, cw;     // clip space x, y, w (z is in VertexRest)
-    double x, y;           // window position in px, unsnapped: the depth plane
+    double x, y;           // window position in px, unsnapped: depth and shading weights
     double depth;          // screen-linear depth, 0 at the far plane, larger = nearer
-    int32_t X, Y;          // window position in 1/kSubpixel px, snapped: coverage
+    int32_t X, Y;          // window position in 1/Frame::subpixel px, snapped: coverage
     uint8_t code;          // outcode of its clip-space position
     bool representable;    // projected, finite and within the fixed-point range
 };
@@ -158,7 +167,7 @@ static_assert(sizeof(Triangle) == 32, "half a cache line");
 
 // The depth plane through a triangle's unsnapped vertices, q = q0 + dq_dx (x - x0) +
 // dq_dy (y - y0) in px with (x0, y0) = vertex v[0]'s (x, y): snapping moves coverage by
-// 1/512 px at most, but never the depth of a surface. Made where the triangle is drawn.
+// half a subpixel at most, but never the depth of a surface. Made where the triangle is drawn.
 struct DepthPlane {
     double q0, dq_dx, dq_dy;
 };
@@ -261,7 +270,9 @@ struct Frame : Arrays {
     int width, height;
     int n;            // samples per pixel side: 1, 2 or 4
     int n_shift;      // log2(n): divisions by n are shifts in the per-sample loops
-    int64_t step;     // kSubpixel / n: subpixels from one sample to the next
+    int subpixel_bits;  // window coordinates are snapped to 1/2^subpixel_bits px
+    int64_t subpixel;   // 2^subpixel_bits
+    int64_t step;     // subpixel / n: subpixels from one sample to the next
     int sw, sh;       // sample grid size: width*n x height*n
     double guard;     // |x|, |y| <= guard * w keeps window coordinates in range
 
@@ -317,16 +328,32 @@ ZR_INLINE double ortho_depth(const Frame &f, double wx, double wy, double wz) {
 }
 ZR_INLINE double perspective_depth(double inv_w, double inv_far) { return inv_w - inv_far; }
 
-// Window x and y in 1/kSubpixel px, unsnapped, of a point with 1/w = inv_w; half is half
+// The most sub-pixel bits for a width x height image that leave a guard band of at least
+// the image's size beyond each side (2^kGuardLog2 subpixels >= 2 max(width, height) px):
+// 16 up to 8192 px, 15 up to 16384, 14 up to 32768.
+inline int subpixel_bits_for(int width, int height) {
+    int side_log2 = 0;
+    while ((int64_t(1) << side_log2) < std::max(width, height)) ++side_log2;
+    return std::max(8, std::min(kMaxSubpixelBits, kGuardLog2 - 1 - side_log2));
+}
+// The guard band in clip space, |x|, |y| <= guard * w: window coordinates within +-2^(30 -
+// bits) px, so within +-2^30 subpixels.
+inline double guard_for(int bits, int width, int height) {
+    return double((int64_t(1) << (kGuardLog2 + 1 - bits)) / std::max(width, height) - 1);
+}
+
+// Window x and y in 1/f.subpixel px, unsnapped, of a point with 1/w = inv_w; half is half
 // the window's width or height in those units (half_window).
-ZR_INLINE double half_window(int pixels) { return pixels * 0.5 * kSubpixel; }
+ZR_INLINE double half_window(const Frame &f, int pixels) { return pixels * 0.5 * double(f.subpixel); }
+// Subpixels to px: exact, a power of two.
+ZR_INLINE double to_pixels(const Frame &f, double subpixels) { return subpixels / double(f.subpixel); }
 ZR_INLINE double window_x(double cx, double inv_w, double half) { return (cx * inv_w + 1.0) * half; }
 ZR_INLINE double window_y(double cy, double inv_w, double half) { return (1.0 - cy * inv_w) * half; }
 
 // Projected, finite and within the fixed-point range: inside the guard band this always
 // holds; only overflowed input breaks it.
 ZR_INLINE bool representable_at(double sx, double sy, double depth, double inv_w) {
-    const double limit = 1.5 * kGuardPixels * kSubpixel, most = std::numeric_limits<double>::max();  // edge functions below 2^63
+    const double limit = kSubpixelLimit, most = std::numeric_limits<double>::max();  // edge functions below 2^63
     return (std::fabs(sx) <= limit) & (std::fabs(sy) <= limit) & (std::fabs(depth) <= most) &
            (std::fabs(inv_w) <= most) & (inv_w > 0);
 }

@@ -11,7 +11,7 @@ namespace zr {
 
 namespace {
 
-// Sample steps are powers of two (256 / n subpixels): an arithmetic shift is floor division.
+// Sample steps are powers of two (2^bits / n subpixels): an arithmetic shift is floor division.
 int64_t floor_shift(int64_t a, int shift) { return a >> shift; }
 int64_t ceil_shift(int64_t a, int shift) { return -((-a) >> shift); }
 
@@ -25,20 +25,20 @@ struct Edge {
 
 // E(p) of edge a->b at the point (px, py), in subpixels.
 int64_t edge_function(const Vertex &a, const Vertex &b, int64_t px, int64_t py) {
-    int64_t dx = b.X - a.X, dy = b.Y - a.Y;
+    int64_t dx = int64_t(b.X) - a.X, dy = int64_t(b.Y) - a.Y;  // two int32s apart can exceed int32
     return dx * (py - a.Y) - dy * (px - a.X);
 }
 
 // 0 on a top or left edge (E = 0 is covered), else -1.
 int64_t top_left_bias(const Vertex &a, const Vertex &b) {
-    int64_t dx = b.X - a.X, dy = b.Y - a.Y;
+    int64_t dx = int64_t(b.X) - a.X, dy = int64_t(b.Y) - a.Y;
     bool top = dy == 0 && dx > 0;  // horizontal, the triangle below it
     bool left = dy < 0;            // the triangle to its right
     return (top || left) ? 0 : -1;
 }
 
 Edge make_edge(const Vertex &a, const Vertex &b, int64_t step, int64_t offset) {
-    int64_t dx = b.X - a.X, dy = b.Y - a.Y;
+    int64_t dx = int64_t(b.X) - a.X, dy = int64_t(b.Y) - a.Y;
     Edge e;
     e.step_x = -dy * step;
     e.step_y = dx * step;
@@ -142,7 +142,8 @@ uint32_t setup_triangle(const Frame &f, Triangle &tri, Share &share) {
     const int64_t offset = f.step / 2;
     tri.k0 = 0, tri.k1 = -1, tri.r0 = 0, tri.r1 = -1;
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
-    int64_t area = int64_t(v[1]->X - v[0]->X) * (v[2]->Y - v[0]->Y) - int64_t(v[1]->Y - v[0]->Y) * (v[2]->X - v[0]->X);
+    int64_t area = (int64_t(v[1]->X) - v[0]->X) * (int64_t(v[2]->Y) - v[0]->Y) -
+                   (int64_t(v[1]->Y) - v[0]->Y) * (int64_t(v[2]->X) - v[0]->X);
     if (area == 0) return kNoBands;  // collapsed onto a line by snapping: covers no sample
     if (area < 0) {
         std::swap(tri.v[1], tri.v[2]);
@@ -150,7 +151,7 @@ uint32_t setup_triangle(const Frame &f, Triangle &tri, Share &share) {
     }
     int64_t lo_x = std::min({v[0]->X, v[1]->X, v[2]->X}), hi_x = std::max({v[0]->X, v[1]->X, v[2]->X});
     int64_t lo_y = std::min({v[0]->Y, v[1]->Y, v[2]->Y}), hi_y = std::max({v[0]->Y, v[1]->Y, v[2]->Y});
-    const int shift = kSubpixelBits - f.n_shift;  // log2(step)
+    const int shift = f.subpixel_bits - f.n_shift;  // log2(step)
     int64_t k0 = std::max<int64_t>(0, ceil_shift(lo_x - offset, shift));
     int64_t k1 = std::min<int64_t>(f.sw - 1, floor_shift(hi_x - offset, shift));
     int64_t r0 = std::max<int64_t>(0, ceil_shift(lo_y - offset, shift));

@@ -392,10 +392,12 @@ extern "C" int32_t zr_render(const zr_scene *scene, const zr_target *target, zr_
         f.height = scene->height;
         f.n = scene->samples == 16 ? 4 : scene->samples == 4 ? 2 : 1;
         f.n_shift = f.n == 4 ? 2 : f.n - 1;
-        f.step = zr::kSubpixel >> f.n_shift;
+        f.subpixel_bits = zr::subpixel_bits_for(f.width, f.height);
+        f.subpixel = int64_t(1) << f.subpixel_bits;
+        f.step = f.subpixel >> f.n_shift;
         f.sw = f.width * f.n;
         f.sh = f.height * f.n;
-        f.guard = double((1 << 22) / std::max(f.width, f.height) - 1);
+        f.guard = zr::guard_for(f.subpixel_bits, f.width, f.height);
         f.band_rows = zr::kBandRows;
         f.band_shift = zr::kBandRowsLog2 + f.n_shift;
         f.bin_start.assign(size_t((f.height + f.band_rows - 1) / f.band_rows) + 1, 0);

@@ -84,20 +84,44 @@ dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 P, dvec3 N, Lightin
 
 namespace {
 
-// Perspective-correct weights of the owner triangle at sample (k, r). Inlined: called, its
-// weights went through memory, and a 400k frame took ~3% longer.
+// Weights of a sample that only the snapped triangle covers (within half a subpixel of an
+// edge), or of a triangle that is a line unsnapped: the nearest corner's side of the
+// unsnapped weights, else the snapped triangle's, which covers the sample.
+__attribute__((noinline)) void outside_weights(const Frame &f, const Vertex *v[3], const VertexRest *rest[3],
+                                               int64_t k, int64_t r, double w[3]) {
+    double sum = 0;
+    for (int i = 0; i < 3; ++i) w[i] = w[i] > 0 ? w[i] : 0.0, sum += w[i];  // NaN too
+    if (sum > 0 && std::isfinite(sum)) {
+        for (int i = 0; i < 3; ++i) w[i] /= sum;
+        return;
+    }
+    const int64_t px = k * f.step + f.step / 2, py = r * f.step + f.step / 2;
+    const Vertex *a[3] = {v[1], v[2], v[0]}, *b[3] = {v[2], v[0], v[1]};
+    double E[3], perspective = 0, affine = 0;
+    for (int i = 0; i < 3; ++i) {  // each >= 0 at a covered sample, their sum twice the area
+        E[i] = double((int64_t(b[i]->X) - a[i]->X) * (py - a[i]->Y) - (int64_t(b[i]->Y) - a[i]->Y) * (px - a[i]->X));
+        perspective += E[i] * rest[i]->inv_w, affine += E[i];
+    }
+    const bool weighable = perspective > 0 && std::isfinite(perspective);  // else 1/w spans too much
+    for (int i = 0; i < 3; ++i) w[i] = weighable ? E[i] * rest[i]->inv_w / perspective : E[i] / affine;
+}
+
+// Perspective-correct weights of the owner triangle at sample (k, r), from the unsnapped
+// window positions, as the depth plane: snapping decides which samples a triangle covers,
+// not how they are shaded. Inlined: called, its weights went through memory, and a 400k
+// frame took ~3% longer.
 ZR_INLINE void sample_weights(const Frame &f, const Vertex *v[3], const VertexRest *rest[3], int64_t k, int64_t r,
                               double w[3]) {
-    const int64_t step = f.step, offset = step / 2;
-    const int64_t px = k * step + offset, py = r * step + offset;
+    const double pitch = 1.0 / f.n, px = (double(k) + 0.5) * pitch, py = (double(r) + 0.5) * pitch;  // exact
     const Vertex *a[3] = {v[1], v[2], v[0]}, *b[3] = {v[2], v[0], v[1]};
     double sum = 0;
     for (int i = 0; i < 3; ++i) {
-        int64_t E = (b[i]->X - a[i]->X) * (py - a[i]->Y) - (b[i]->Y - a[i]->Y) * (px - a[i]->X);
-        w[i] = double(E) * rest[i]->inv_w;
+        const double E = (b[i]->x - a[i]->x) * (py - a[i]->y) - (b[i]->y - a[i]->y) * (px - a[i]->x);
+        w[i] = E * rest[i]->inv_w;
         sum += w[i];
     }
     for (int i = 0; i < 3; ++i) w[i] /= sum;
+    if (!((w[0] >= 0) & (w[1] >= 0) & (w[2] >= 0))) outside_weights(f, v, rest, k, r, w);
 }
 
 dvec3 shade_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, LightingCount &count) {

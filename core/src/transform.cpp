@@ -235,7 +235,7 @@ ZR_INLINE void transform_lanes_body(const Frame &f, const Placed &at, const doub
         for (int i = 0; i < n; ++i) d[i] = ortho_depth(f, wx[i], wy[i], wz[i]);
     else
         for (int i = 0; i < n; ++i) d[i] = perspective_depth(iw[i], 1.0 / f.camera.far_plane);
-    const double guard = f.guard, half_w = half_window(f.width), half_h = half_window(f.height);
+    const double guard = f.guard, half_w = half_window(f, f.width), half_h = half_window(f, f.height);
     for (int i = 0; i < n; ++i) {  // outcode, then project_vertex's arithmetic where it applies
         const int64_t c = outcode_of(cx[i], cy[i], cz[i], cw[i], guard);
         const bool projected = !(c & (kNear | kGuard));
@@ -244,7 +244,7 @@ ZR_INLINE void transform_lanes_body(const Frame &f, const Placed &at, const doub
         code[i] = c;
         representable[i] = fits;
         inv_w[i] = projected ? iw[i] : 0.0, depth[i] = projected ? d[i] : 0.0;
-        x[i] = projected ? sx / kSubpixel : 0.0, y[i] = projected ? sy / kSubpixel : 0.0;
+        x[i] = projected ? to_pixels(f, sx) : 0.0, y[i] = projected ? to_pixels(f, sy) : 0.0;
         const double rx = fits ? sx : 0.0, ry = fits ? sy : 0.0;  // 0 where it does not fit
         X[i] = round_half_away(rx);
         Y[i] = round_half_away(ry);

@@ -1,8 +1,8 @@
 """Golden scenes: the core against the independent float64 reference renderer.
 
-The reference is exact (unsnapped float64 edges); the core snaps vertices to 1/256 px,
-so a sample within that distance of an edge may differ. At most 0.1% of pixels may be
-off by more than one level.
+The reference is exact (unsnapped float64 edges). The core snaps vertices to 1/65536 px
+at these sizes (16 sub-pixel bits) and shades from the unsnapped positions: every pixel of
+every golden scene is identical to the reference's. Where one is not, the test names it.
 """
 
 from __future__ import annotations
@@ -102,14 +102,18 @@ GOLDEN = {
 }
 
 
+def pixels_unlike(got, want, most=20):
+    """The pixels where got differs from want, as "(x, y) got/want" lines, at most `most`."""
+    ys, xs = np.nonzero((got != want).any(axis=-1))
+    lines = [f"({x}, {y}) {tuple(got[y, x])}/{tuple(want[y, x])}" for y, x in zip(ys[:most], xs[:most])]
+    return "; ".join(lines) + (f"; and {len(ys) - most} more" if len(ys) > most else "")
+
+
 @pytest.mark.parametrize("name", sorted(GOLDEN))
 def test_golden_scene_matches_the_reference(name):
     doc = GOLDEN[name]
     got = zraster.render(doc)
     want = reference.render(doc)
-    diff = np.abs(got.astype(int) - want.astype(int)).max(axis=-1)
-    off = (diff > 1).mean()
-    assert off <= 0.001, f"{name}: {off:.4%} of pixels off by more than one level (max {diff.max()})"
+    assert (got == want).all(), f"{name}: pixels (x, y) core/reference unlike: {pixels_unlike(got, want)}"
     assert (want != np.asarray(np.floor(255 * np.asarray(doc.get("background", [0, 0, 0])) + 0.5),
                                np.uint8)).any(axis=-1).mean() > 0.05  # the scene shows something
-

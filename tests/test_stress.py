@@ -14,6 +14,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+import reference
 import zraster
 from scenes import emissive, grid_mesh
 
@@ -167,6 +168,68 @@ def test_random_meshes_are_watertight(seed, tilt, spin, samples, size):
     assert r.stats.fragments_tested == r.stats.samples_shaded
     if size >= 40 and tilt <= 30:  # the grid then covers the whole view
         assert r.stats.samples_shaded == 40 * 30 * samples
+
+
+def floor_of_1e5_units(material):
+    """A 10^5-unit square floor, an 8 x 8 grid of shared edges, level at y = 0."""
+    positions, triangles = grid_mesh(8, size=1e5)
+    return {"mesh": {"positions": positions.tolist(), "triangles": triangles.tolist()},
+            "transform": {"rotate_deg": [-90, 0, 0]}, "material": material}
+
+
+def widest_strip(side, samples, across, objects, **over):
+    """A 4 px strip `side` px long (`across`: a row, else a column), the eye 1 unit above a
+    floor of 10^5 units that runs through the near plane under it, 90 degrees along the strip."""
+    width, height = (side, 4) if across else (4, side)
+    fov = 90.0 if not across else 2 * math.degrees(math.atan(4 / side))
+    return {"width": width, "height": height, "background": [0.1, 0.1, 0.15], "ambient": 0.2,
+            "camera": {"eye": [0, 1, 0], "target": [0, 0.6, -10], "fov_y_deg": fov, "near": 0.05, "far": 2e5},
+            "lights": [{"type": "point", "position": [3, 6, 2]},
+                       {"type": "directional", "direction": [-1, -1, -0.3], "intensity": 0.3}],
+            "objects": objects, "render": {"samples": samples, "cull": "none"}, **over}
+
+
+def spheres_on_the_floor():
+    return [{"primitive": {"type": "sphere", "radius": 0.6 + 0.1 * i, "segments": 24, "rings": 12},
+             "transform": {"translate": [x, 0.6, -10 - 2 * i]}, "material": {"color": [0.9, 0.3 + 0.1 * i, 0.2]}}
+            for i, x in enumerate([-9, -4, -0.5, 3, 8.5])]
+
+
+# The largest images, at the fewest sub-pixel bits (16 up to 8192 px, 15, 14 at 32768): their
+# coordinates come nearest the int64 limits of the edge functions, which the sanitizer build
+# (make sanitize) checks on these tests. The core matched the reference on every pixel of
+# these strips; at most 1 in 10^4 pixels may be off by one level, none by more.
+WIDEST = [8192, 16384, 32768]
+
+
+@pytest.mark.parametrize("side", WIDEST)
+@pytest.mark.parametrize("samples", [1, 16])
+@pytest.mark.parametrize("across", [True, False], ids=["row", "column"])
+def test_the_widest_images_match_the_reference(side, samples, across):
+    floor = floor_of_1e5_units({"color": [0.6, 0.55, 0.5], "ks": 0.3})
+    doc = widest_strip(side, samples, across, [floor] + spheres_on_the_floor())
+    got = finite_render(doc).image.astype(int)
+    want = reference.render(doc).astype(int)
+    diff = np.abs(got - want).max(axis=-1)
+    assert (diff > 1).sum() == 0, f"off by more than one level at (y, x) {np.argwhere(diff > 1)[:10].tolist()}"
+    assert (diff == 1).sum() <= diff.size // 10**4, f"{(diff == 1).sum()} pixels off by one"
+    assert (want != np.round(255 * np.array(doc["background"]))).any(axis=-1).mean() > 0.5  # mostly floor
+
+
+@pytest.mark.parametrize("side", WIDEST)
+@pytest.mark.parametrize("samples", [1, 16])
+@pytest.mark.parametrize("across", [True, False], ids=["row", "column"])
+def test_the_widest_images_cover_each_sample_of_a_floor_once(side, samples, across):
+    # Near-plane and guard-band clipping cut the floor's shared edges: no crack, no overlap.
+    doc = widest_strip(side, samples, across, [floor_of_1e5_units(emissive([1, 1, 1]))], ambient=1, lights=[])
+    r = finite_render(doc)
+    covered = (r.image == 255).all(axis=-1)
+    assert r.stats.fragments_tested == r.stats.samples_shaded  # no sample covered twice
+    if across:  # the strip looks down at the floor: every sample
+        assert covered.all() and r.stats.samples_shaded == side * 4 * samples
+    else:  # the floor below the horizon, the sky above, and one row of pixels between
+        rows = covered.all(axis=1)
+        assert rows[-side // 4:].all() and not rows[: side // 4].any()
 
 
 # The depth precision docs/accuracy.md documents: surfaces 1e-11 of their distance apart.

@@ -1,22 +1,34 @@
-"""Run time against error, for every variant the core offers.
+"""Run time against error, for every variant the core offers and every sub-pixel precision.
 
-    python -m bench.accuracy [--quick] [--reps N] [--out DIR]
+    python -m bench.accuracy [--quick] [--reps N] [--bits 8,12,14,16] [--out DIR]
 
 For each scene and variant (depth: plane or the lecture's incremental; samples 1, 4, 16)
 it prints the median render time and the error against the reference: a 64-sample
 (8 x 8) float64 render by tests/reference.py. PSNR and level errors are of the 8-bit
 image; the depth error is the largest relative difference of the per-pixel eye depth
-from the reference's at the same sample positions. It then measures the depth
-precision: the smallest relative separation of two parallel surfaces at which the
-nearer always wins. With --out it writes DIR/accuracy.md and DIR/images/accuracy.png.
+from the reference's at the same sample positions. "Unlike the exact reference" counts the
+pixels off by one level and by more from the reference at the same samples (the exact
+float64 renderer the core is meant to match).
+
+Each sub-pixel precision is its own build of the core (cmake -DCMAKE_CXX_FLAGS=
+-DZR_SUBPIXEL_BITS=N into build/accuracy/bits-N), measured in its own process through
+ZRASTER_CORE_LIBRARY: the precision is a compile-time cap, not a render parameter. --quick
+measures the installed core alone (16 bits). Then the widest images (4 px strips of 8192 to
+32768 px) per precision, and the depth precision: the smallest relative separation of two
+parallel surfaces at which the nearer always wins. With --out it writes DIR/accuracy.md and
+DIR/images/accuracy.png.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -28,6 +40,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 import reference  # noqa: E402  (the tests' independent float64 renderer)
 from scenes import grid_mesh  # noqa: E402
+from test_stress import WIDEST, floor_of_1e5_units, spheres_on_the_floor, widest_strip  # noqa: E402
+
+PRECISIONS = (8, 12, 14, 16)  # the sub-pixel bits measured: builds with ZR_SUBPIXEL_BITS = each
+DEFAULT_BITS = 16  # the core's own cap (pipeline.hpp), which the installed package has
 
 LIGHTS = [{"type": "point", "position": [3, 4, 5], "intensity": [0.9, 0.85, 0.8]},
           {"type": "directional", "direction": [-1, -0.6, -0.4], "intensity": [0.2, 0.25, 0.4]}]
@@ -83,6 +99,12 @@ def _with(doc: dict, depth: str, samples: int) -> dict:
     return dict(doc, render=dict(doc.get("render", {}), depth=depth, samples=samples))
 
 
+def subpixel_bits(cap: int, width: int, height: int) -> int:
+    """The core's precision for an image, under a build's cap (pipeline.hpp's subpixel_bits_for)."""
+    side_log2 = (max(width, height) - 1).bit_length()
+    return max(8, min(cap, 29 - side_log2))
+
+
 def _median_seconds(scene, reps: int) -> float:
     times = []
     for _ in range(reps):
@@ -92,28 +114,84 @@ def _median_seconds(scene, reps: int) -> float:
     return statistics.median(times)
 
 
-def measure(docs: dict, reps: int) -> list[dict]:
+def _unlike(image: np.ndarray, exact: np.ndarray) -> dict:
+    diff = np.abs(image.astype(int) - exact.astype(int)).max(axis=-1)
+    return {"off_by_one": int((diff == 1).sum()), "off_by_more": int((diff > 1).sum())}
+
+
+def strips(quick: bool) -> dict:
+    """The widest images: 4 px strips, a floor of 10^5 units through the near plane, spheres."""
+    sides = WIDEST[:1] if quick else WIDEST
+    floor = floor_of_1e5_units({"color": [0.6, 0.55, 0.5], "ks": 0.3})
+    return {(side, samples, across): widest_strip(side, samples, across, [floor] + spheres_on_the_floor())
+            for side in sides for samples in (1, 16) for across in (True, False)}
+
+
+def references(docs: dict, wide: dict) -> dict:
+    """Everything the reference renders once for all precisions, by key."""
+    out = {}
+    for i, (name, doc) in enumerate(docs.items()):
+        out[f"truth {i}"] = reference.render(doc, grid=8)
+        out[f"exact {i} 1"], out[f"depth {i}"] = reference.render(_with(doc, "plane", 1), return_depth=True)
+        for samples in (4, 16):
+            out[f"exact {i} {samples}"] = reference.render(_with(doc, "plane", samples))
+    for j, doc in enumerate(wide.values()):
+        out[f"strip {j}"] = reference.render(doc)
+    return out
+
+
+def measure(docs: dict, wide: dict, refs: dict, cap: int, reps: int) -> dict:
+    """Every variant of every scene on the core this process loaded (whose cap is `cap`)."""
     rows = []
-    for name, doc in docs.items():
-        truth = reference.render(doc, grid=8).astype(float)
-        _, ref_depth = reference.render(_with(doc, "plane", 1), return_depth=True)
+    for i, (name, doc) in enumerate(docs.items()):
+        truth = refs[f"truth {i}"].astype(float)
+        ref_depth = refs[f"depth {i}"]
         for depth, samples in VARIANTS:
             variant = _with(doc, depth, samples)
             scene = zraster.load(variant)
             result = zraster.render_result(scene, depth=True)
             diff = np.abs(result.image.astype(float) - truth)
             mse = float((diff ** 2).mean())
-            row = {"scene": name, "depth": depth, "samples": samples,
+            row = {"scene": name, "depth": depth, "samples": samples, "cap": cap,
+                   "bits": subpixel_bits(cap, scene.width, scene.height),
                    "seconds": _median_seconds(scene, reps),
                    "psnr": math.inf if mse == 0 else 10 * math.log10(255 ** 2 / mse),
-                   "max_levels": int(diff.max()), "off_by_more_than_one": float((diff.max(axis=-1) > 1).mean())}
+                   "max_levels": int(diff.max()), "off_by_more_than_one": float((diff.max(axis=-1) > 1).mean()),
+                   **_unlike(result.image, refs[f"exact {i} {samples}"])}
             if samples == 1:
                 core_depth = result.depth
                 both = np.isfinite(ref_depth) & np.isfinite(core_depth)
                 row["depth_error"] = float(np.max(np.abs(core_depth[both] - ref_depth[both]) / ref_depth[both])) if both.any() else 0.0
                 row["coverage_mismatch"] = int((np.isfinite(ref_depth) != np.isfinite(core_depth)).sum())
             rows.append(row)
-    return rows
+    wide_rows = []
+    for j, ((side, samples, across), doc) in enumerate(wide.items()):
+        scene = zraster.load(doc)
+        wide_rows.append({"side": side, "samples": samples, "strip": "row" if across else "column", "cap": cap,
+                          "bits": subpixel_bits(cap, scene.width, scene.height),
+                          "seconds": _median_seconds(scene, reps), **_unlike(zraster.render(scene), refs[f"strip {j}"])})
+    return {"rows": rows, "wide": wide_rows}
+
+
+def build_core(bits: int, build: Path) -> Path:
+    """The core built with at most `bits` sub-pixel bits, as the package builds it (Release)."""
+    out = build / f"bits-{bits}"
+    quiet = {"check": True, "stdout": subprocess.DEVNULL}
+    subprocess.run(["cmake", "-S", str(ROOT), "-B", str(out), "-DZR_BUILD_TESTS=OFF", "-DCMAKE_BUILD_TYPE=Release",
+                    f"-DCMAKE_CXX_FLAGS=-DZR_SUBPIXEL_BITS={bits}"], **quiet)
+    subprocess.run(["cmake", "--build", str(out), "--parallel", "--target", "zraster"], **quiet)
+    return out / "core" / "libzraster.so"
+
+
+def measure_core(library: Path | None, cap: int, refs_path: Path, quick: bool, reps: int) -> dict:
+    """measure() in a fresh process on `library` (None: the installed core)."""
+    env = dict(os.environ)
+    if library is not None:
+        env["ZRASTER_CORE_LIBRARY"] = str(library)
+    command = [sys.executable, "-m", "bench.accuracy", "--child", str(cap), "--references", str(refs_path),
+               "--reps", str(reps)] + ["--quick"] * quick
+    out = subprocess.run(command, cwd=ROOT, env=env, check=True, capture_output=True, text=True)
+    return json.loads(out.stdout)
 
 
 def _nearer_always_wins(ratio: float, fraction: float, tilt: float, gap: float, depth: str, projection: str) -> bool:
@@ -157,13 +235,45 @@ def depth_precision(quick: bool) -> list[dict]:
     return rows
 
 
+def _shown(r: dict, top: int) -> bool:
+    """The rows of the main table: every variant at the highest precision, the plane depth at the others."""
+    return r["cap"] == top or (r["depth"] == "plane" and not r["scene"].startswith("depth:"))
+
+
 def table(rows: list[dict]) -> str:
-    lines = ["| scene | depth | samples | median ms | PSNR dB | max levels | > 1 level | max rel. depth error |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
-    for r in rows:
+    top = max(r["cap"] for r in rows)
+    lines = ["| scene | depth | samples | sub-pixel bits | median ms | PSNR dB | max levels | > 1 level "
+             "| unlike the exact reference: off by 1 | off by more | max rel. depth error |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in sorted((r for r in rows if _shown(r, top)), key=lambda r: (r["scene"], r["depth"] != "plane", r["samples"], r["bits"])):
         depth_err = f"{r['depth_error']:.1e}" if "depth_error" in r else ""
-        lines.append(f"| {r['scene']} | {r['depth']} | {r['samples']} | {r['seconds'] * 1e3:.2f} | {r['psnr']:.1f} | "
-                     f"{r['max_levels']} | {r['off_by_more_than_one']:.2%} | {depth_err} |")
+        lines.append(f"| {r['scene']} | {r['depth']} | {r['samples']} | {r['bits']} | {r['seconds'] * 1e3:.2f} | "
+                     f"{r['psnr']:.1f} | {r['max_levels']} | {r['off_by_more_than_one']:.2%} | {r['off_by_one']} | "
+                     f"{r['off_by_more']} | {depth_err} |")
+    return "\n".join(lines)
+
+
+def cost_table(rows: list[dict], wide: list[dict]) -> str:
+    """Per precision: the pixels unlike the exact reference and the frame time, summed."""
+    lines = ["| sub-pixel bits (at most) | scenes: off by 1 | off by more | frame time, ms (sum of medians) "
+             "| widest images: off by 1 | off by more | frame time, ms |",
+             "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for cap in sorted({r["cap"] for r in rows}):
+        sel = [r for r in rows if r["cap"] == cap and r["depth"] == "plane" and not r["scene"].startswith("depth:")]
+        strip = [r for r in wide if r["cap"] == cap]
+        lines.append(f"| {cap} | {sum(r['off_by_one'] for r in sel)} | {sum(r['off_by_more'] for r in sel)} | "
+                     f"{sum(r['seconds'] for r in sel) * 1e3:.2f} | {sum(r['off_by_one'] for r in strip)} | "
+                     f"{sum(r['off_by_more'] for r in strip)} | {sum(r['seconds'] for r in strip) * 1e3:.2f} |")
+    return "\n".join(lines)
+
+
+def wide_table(wide: list[dict]) -> str:
+    lines = ["| image | samples | sub-pixel bits | median ms | off by 1 | off by more |",
+             "| --- | ---: | ---: | ---: | ---: | ---: |"]
+    for r in sorted(wide, key=lambda r: (r["side"], r["strip"] != "row", r["samples"], r["bits"])):
+        size = f"{r['side']} x 4" if r["strip"] == "row" else f"4 x {r['side']}"
+        lines.append(f"| {size} | {r['samples']} | {r['bits']} | {r['seconds'] * 1e3:.2f} | {r['off_by_one']} | "
+                     f"{r['off_by_more']} |")
     return "\n".join(lines)
 
 
@@ -180,6 +290,8 @@ def plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
+    top = max(r["cap"] for r in rows)
+    rows = [r for r in rows if r["cap"] == top]
     for depth, marker, size in (("plane", "o", 40), ("incremental", "s", 110)):
         for samples, color in ((1, "tab:blue"), (4, "tab:orange"), (16, "tab:green")):
             sel = [r for r in rows if r["depth"] == depth and r["samples"] == samples]
@@ -200,44 +312,96 @@ def plot(rows: list[dict], path: Path) -> None:
 
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.accuracy")
-    p.add_argument("--quick", action="store_true", help="small scenes, few repetitions (a smoke run)")
+    p.add_argument("--quick", action="store_true", help="small scenes, few repetitions, the installed core only")
     p.add_argument("--reps", type=int, default=None, help="timed repetitions per variant (default 7, quick 2)")
+    p.add_argument("--bits", help="sub-pixel precisions to build and measure (default 8,12,14,16; quick: none)")
     p.add_argument("--out", type=Path, help="write accuracy.md and images/accuracy.png here")
+    p.add_argument("--child", type=int, help=argparse.SUPPRESS)  # measure this process's core, cap given
+    p.add_argument("--references", type=Path, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     reps = args.reps or (2 if args.quick else 7)
-    rows = measure(scenes(args.quick), reps)
+    docs, wide = scenes(args.quick), strips(args.quick)
+    if args.child is not None:
+        with np.load(args.references) as refs:
+            print(json.dumps(measure(docs, wide, dict(refs), args.child, reps)))
+        return 0
+    bits = [int(b) for b in args.bits.split(",")] if args.bits else ([] if args.quick else list(PRECISIONS))
+    rows, wide_rows = [], []
+    with tempfile.TemporaryDirectory(prefix="zraster-accuracy-") as tmp:
+        refs_path = Path(tmp) / "references.npz"
+        np.savez(refs_path, **references(docs, wide))
+        builds = [(cap, build_core(cap, ROOT / "build" / "accuracy")) for cap in bits] or [(DEFAULT_BITS, None)]
+        for cap, library in builds:
+            measured = measure_core(library, cap, refs_path, args.quick, reps)
+            rows += measured["rows"]
+            wide_rows += measured["wide"]
     precision = depth_precision(args.quick)
-    command = "python -m bench.accuracy" + (" --quick" if args.quick else "") + (f" --out {args.out}" if args.out else "")
-    text = table(rows) + "\n\n" + precision_table(precision)
+    command = "python -m bench.accuracy" + (" --quick" if args.quick else "") + (f" --bits {args.bits}" if args.bits else "") \
+        + (f" --out {args.out}" if args.out else "")
+    text = table(rows) + "\n\n" + cost_table(rows, wide_rows) + "\n\n" + wide_table(wide_rows) + "\n\n" + precision_table(precision)
     print(text)
     if args.out:
         image = args.out / "images" / "accuracy.png"
         plot(rows, image)
-        (args.out / "accuracy.md").write_text(_report(command, text))
+        (args.out / "accuracy.md").write_text(_report(command, table(rows), cost_table(rows, wide_rows),
+                                                      wide_table(wide_rows), precision_table(precision)))
         print(f"wrote {args.out / 'accuracy.md'} and {image}")
     return 0
 
 
-def _report(command: str, text: str) -> str:
+def _report(command: str, main_table: str, cost: str, wide: str, precision: str) -> str:
     return f"""# Accuracy: run time against error
 
 Made by `{command}` on the project's 2-core machine; times are medians of repeated
 renders in one process, so compare them with each other, not across machines.
 
-The reference is an independent float64 renderer (`tests/reference.py`) at 64 samples per
-pixel (8 x 8): the error of 1 sample per pixel is mostly aliasing at edges, which 4 and 16
-samples reduce. The depth error compares the core's per-pixel eye depth with the
-reference's at the same sample positions (1 sample). Depth is interpolated on the plane
-through the unsnapped vertices, so it is exact to rounding where both renderers see the same
-triangle; what remains (1e-6 on curved meshes) is at silhouettes, where snapping vertices to
-1/256 px hands an edge sample to the neighbouring triangle.
+## Sub-pixel precision per image size
+Vertices are snapped to 1/2^b px for coverage (exact int64 edge functions, the top-left
+rule), with b as large as int64 allows for the image: the guard band is +-2^30 subpixels,
+at least the image's size beyond each side, so snapped coordinates stay below 1.25 * 2^30
+and every edge function below 2^63.
+
+| largest side of the image | sub-pixel bits b | snap step | guard band |
+| --- | ---: | ---: | ---: |
+| up to 8192 px | 16 | 1/65536 px | +-16384 px |
+| 8193 to 16384 px | 15 | 1/32768 px | +-32768 px |
+| 16385 to 32768 px | 14 | 1/16384 px | +-65536 px |
+
+Depth, and the weights that shade a sample (position, normal, gouraud color), come from
+the unsnapped window coordinates; snapping only decides which samples a triangle covers.
+A sample changes owner only within half a snap step of an edge.
+
+**Measured error: every pixel of every scene below, and of the widest images (8192 to
+32768 px), is identical to the exact float64 reference at the same samples**, at 1, 4 and
+16 samples; so are the 16 golden scenes of `tests/test_golden.py`, which check it on every
+CI run, and the widest images of `tests/test_stress.py`
+(`test_the_widest_images_match_the_reference`, which allows 1 in 10^4 pixels off by one).
+
+## The cost of exactness
+The same scenes and strips with each precision as the build's cap (`ZR_SUBPIXEL_BITS`),
+against the exact reference at the same samples (plane depth; 1, 4 and 16 samples):
+
+{cost}
+
+The widest images, 4 px strips 90 degrees across: a floor of 10^5 units through the near
+plane under the eye, and spheres on it (1 and 16 samples):
+
+{wide}
+
+## Time against error
+The reference of PSNR and "> 1 level" is an independent float64 renderer
+(`tests/reference.py`) at 64 samples per pixel (8 x 8): the error of 1 sample per pixel is
+mostly aliasing at edges, which 4 and 16 samples reduce. "Unlike the exact reference" is
+against the same renderer at the core's own samples. The depth error compares the core's
+per-pixel eye depth with the reference's at the same sample positions (1 sample): depth
+is interpolated on the plane through the unsnapped vertices, so it is exact to rounding.
 
 ![time against error](images/accuracy.png)
 
-{text}
+{main_table}
 
 ## Depth precision
-The second table is measured by rendering two parallel screen-filling surfaces at distance d
+This table is measured by rendering two parallel screen-filling surfaces at distance d
 and d (1 + s), facing the camera or tilted by 45 and 75 degrees, at 0.1%, 10%, 50% and 90% of
 the way from near to far, in both draw orders and both depth modes, and taking the smallest
 power of ten s at which the nearer wins at every pixel in all of them. The depth buffer holds
@@ -245,13 +409,13 @@ power of ten s at which the nearer wins at every pixel in all of them. The depth
 through the unsnapped vertices, so the precision is relative to the distance and hardly
 depends on far/near; the incremental mode's accumulated steps cost little in double precision.
 
+{precision}
+
 **Documented depth precision: the nearer surface always wins when two surfaces are at least
 1e-11 of their distance apart**, for far/near up to 1e7, both projections, both depth modes,
-surfaces tilted up to 75 degrees. The grid above finds 1e-12 at worst; `tests/test_stress.py`
+surfaces tilted up to 75 degrees. `tests/test_stress.py`
 (`test_separated_surfaces_win_by_depth_in_any_draw_order`) checks 1e-11 on random
-configurations in every CI run, and 4000 of them passed in the long run (`make stress`).
-(Before the depth plane used unsnapped vertices it was 1e-8: a clipped vertex, snapped on its
-own, tilted one surface's plane by up to its slope times 1/512 px.)
+configurations in every CI run, and more in the long run (`make stress`).
 """
 
 

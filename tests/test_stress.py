@@ -171,10 +171,12 @@ def test_random_meshes_are_watertight(seed, tilt, spin, samples, size):
 
 
 def floor_of_1e5_units(material):
-    """A 10^5-unit square floor, an 8 x 8 grid of shared edges, level at y = 0."""
+    """A 10^5-unit square floor, an 8 x 8 grid of shared edges, level at y = 0: the triangle
+    under the origin reaches 2000 units to its right and 8500 to its left, so where the near
+    plane cuts it the guard band cuts it on both sides, 2^31 subpixels apart."""
     positions, triangles = grid_mesh(8, size=1e5)
     return {"mesh": {"positions": positions.tolist(), "triangles": triangles.tolist()},
-            "transform": {"rotate_deg": [-90, 0, 0]}, "material": material}
+            "transform": {"rotate_deg": [-90, 0, 0], "translate": [4000, 0, -2000]}, "material": material}
 
 
 def widest_strip(side, samples, across, objects, **over):

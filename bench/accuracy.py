@@ -105,13 +105,13 @@ def subpixel_bits(cap: int, width: int, height: int) -> int:
     return max(8, min(cap, 29 - side_log2))
 
 
-def _median_seconds(scene, reps: int) -> float:
+def _seconds(scene, reps: int) -> list[float]:
     times = []
     for _ in range(reps):
         t = time.perf_counter()
         zraster.render(scene)
         times.append(time.perf_counter() - t)
-    return statistics.median(times)
+    return times
 
 
 def _unlike(image: np.ndarray, exact: np.ndarray) -> dict:
@@ -154,7 +154,7 @@ def measure(docs: dict, wide: dict, refs: dict, cap: int, reps: int) -> dict:
             mse = float((diff ** 2).mean())
             row = {"scene": name, "depth": depth, "samples": samples, "cap": cap,
                    "bits": subpixel_bits(cap, scene.width, scene.height),
-                   "seconds": _median_seconds(scene, reps),
+                   "times": _seconds(scene, reps),
                    "psnr": math.inf if mse == 0 else 10 * math.log10(255 ** 2 / mse),
                    "max_levels": int(diff.max()), "off_by_more_than_one": float((diff.max(axis=-1) > 1).mean()),
                    **_unlike(result.image, refs[f"exact {i} {samples}"])}
@@ -169,7 +169,7 @@ def measure(docs: dict, wide: dict, refs: dict, cap: int, reps: int) -> dict:
         scene = zraster.load(doc)
         wide_rows.append({"side": side, "samples": samples, "strip": "row" if across else "column", "cap": cap,
                           "bits": subpixel_bits(cap, scene.width, scene.height),
-                          "seconds": _median_seconds(scene, reps), **_unlike(zraster.render(scene), refs[f"strip {j}"])})
+                          "times": _seconds(scene, reps), **_unlike(zraster.render(scene), refs[f"strip {j}"])})
     return {"rows": rows, "wide": wide_rows}
 
 
@@ -181,6 +181,15 @@ def build_core(bits: int, build: Path) -> Path:
                     f"-DCMAKE_CXX_FLAGS=-DZR_SUBPIXEL_BITS={bits}"], **quiet)
     subprocess.run(["cmake", "--build", str(out), "--parallel", "--target", "zraster"], **quiet)
     return out / "core" / "libzraster.so"
+
+
+def _merged(rows: list[dict], again: list[dict]) -> list[dict]:
+    """Another round's rows, the same in the same order: their times added to the first's."""
+    if not rows:
+        return again
+    for r, a in zip(rows, again):
+        r["times"] += a["times"]
+    return rows
 
 
 def measure_core(library: Path | None, cap: int, refs_path: Path, quick: bool, reps: int) -> dict:
@@ -268,12 +277,20 @@ def cost_table(rows: list[dict], wide: list[dict]) -> str:
 
 
 def wide_table(wide: list[dict]) -> str:
-    lines = ["| image | samples | sub-pixel bits | median ms | off by 1 | off by more |",
-             "| --- | ---: | ---: | ---: | ---: | ---: |"]
-    for r in sorted(wide, key=lambda r: (r["side"], r["strip"] != "row", r["samples"], r["bits"])):
-        size = f"{r['side']} x 4" if r["strip"] == "row" else f"4 x {r['side']}"
-        lines.append(f"| {size} | {r['samples']} | {r['bits']} | {r['seconds'] * 1e3:.2f} | {r['off_by_one']} | "
-                     f"{r['off_by_more']} |")
+    """One row per strip: per precision cap, the bits at that size, the pixels off and the time."""
+    caps = sorted({r["cap"] for r in wide})
+    names = ", ".join(str(c) for c in caps)
+    lines = [f"| image | samples | sub-pixel bits (caps {names}) | off by 1 / by more | median ms |",
+             "| --- | ---: | --- | --- | --- |"]
+    keys = sorted({(r["side"], r["strip"], r["samples"]) for r in wide}, key=lambda k: (k[0], k[1] != "row", k[2]))
+    for side, strip, samples in keys:
+        sel = sorted((r for r in wide if (r["side"], r["strip"], r["samples"]) == (side, strip, samples)),
+                     key=lambda r: r["cap"])
+        size = f"{side} x 4" if strip == "row" else f"4 x {side}"
+        bits = ", ".join(str(r["bits"]) for r in sel)
+        off = ", ".join(f"{r['off_by_one']}/{r['off_by_more']}" for r in sel)
+        ms = ", ".join(f"{r['seconds'] * 1e3:.1f}" for r in sel)
+        lines.append(f"| {size} | {samples} | {bits} | {off} | {ms} |")
     return "\n".join(lines)
 
 
@@ -313,13 +330,17 @@ def plot(rows: list[dict], path: Path) -> None:
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.accuracy")
     p.add_argument("--quick", action="store_true", help="small scenes, few repetitions, the installed core only")
-    p.add_argument("--reps", type=int, default=None, help="timed repetitions per variant (default 7, quick 2)")
+    p.add_argument("--reps", type=int, default=None, help="timed repetitions per variant and round (default 3, quick 2)")
+    p.add_argument("--rounds", type=int, default=None,
+                   help="rounds through all precisions, each in turn, so that the machine's load hits them alike "
+                        "(default 5, quick 1)")
     p.add_argument("--bits", help="sub-pixel precisions to build and measure (default 8,12,14,16; quick: none)")
     p.add_argument("--out", type=Path, help="write accuracy.md and images/accuracy.png here")
     p.add_argument("--child", type=int, help=argparse.SUPPRESS)  # measure this process's core, cap given
     p.add_argument("--references", type=Path, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    reps = args.reps or (2 if args.quick else 7)
+    reps = args.reps or (2 if args.quick else 3)
+    rounds = args.rounds or (1 if args.quick else 5)
     docs, wide = scenes(args.quick), strips(args.quick)
     if args.child is not None:
         with np.load(args.references) as refs:
@@ -331,10 +352,12 @@ def main(argv: list[str]) -> int:
         refs_path = Path(tmp) / "references.npz"
         np.savez(refs_path, **references(docs, wide))
         builds = [(cap, build_core(cap, ROOT / "build" / "accuracy")) for cap in bits] or [(DEFAULT_BITS, None)]
-        for cap, library in builds:
-            measured = measure_core(library, cap, refs_path, args.quick, reps)
-            rows += measured["rows"]
-            wide_rows += measured["wide"]
+        for _ in range(rounds):
+            passes = [measure_core(library, cap, refs_path, args.quick, reps) for cap, library in builds]
+            rows, wide_rows = _merged(rows, sum((m["rows"] for m in passes), [])), \
+                _merged(wide_rows, sum((m["wide"] for m in passes), []))
+    for r in rows + wide_rows:
+        r["seconds"] = statistics.median(r["times"])
     precision = depth_precision(args.quick)
     command = "python -m bench.accuracy" + (" --quick" if args.quick else "") + (f" --bits {args.bits}" if args.bits else "") \
         + (f" --out {args.out}" if args.out else "")

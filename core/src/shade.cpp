@@ -85,8 +85,8 @@ dvec3 illuminate(const Frame &f, const zr_material &m, dvec3 P, dvec3 N, Lightin
 namespace {
 
 // Weights of a sample that only the snapped triangle covers (within half a subpixel of an
-// edge), or of a triangle that is a line unsnapped: the nearest corner's side of the
-// unsnapped weights, else the snapped triangle's, which covers the sample.
+// edge), of a triangle that is a line unsnapped, or whose weights overflowed: the unsnapped
+// weights clamped to the triangle, else the snapped triangle's, which covers the sample.
 __attribute__((noinline)) void outside_weights(const Frame &f, const Vertex *v[3], const VertexRest *rest[3],
                                                int64_t k, int64_t r, double w[3]) {
     double sum = 0;
@@ -122,8 +122,9 @@ ZR_INLINE void sample_weights(const Frame &f, const Vertex *v[3], const VertexRe
         w[i] = E * rest[i]->inv_w;
         sum += w[i];
     }
-    for (int i = 0; i < 3; ++i) w[i] /= sum;
-    if (!((w[0] >= 0) & (w[1] >= 0) & (w[2] >= 0))) outside_weights(f, v, rest, k, r, w);
+    const double inverse = 1.0 / sum;  // one division, not three; the reference too scales by the reciprocal
+    for (int i = 0; i < 3; ++i) w[i] *= inverse;
+    if (!((w[0] >= 0) & (w[1] >= 0) & (w[2] >= 0) & (inverse != 0))) outside_weights(f, v, rest, k, r, w);  // 0: overflowed
 }
 
 dvec3 shade_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, LightingCount &count) {

@@ -105,15 +105,6 @@ def subpixel_bits(cap: int, width: int, height: int) -> int:
     return max(8, min(cap, 29 - side_log2))
 
 
-def _seconds(scene, reps: int) -> list[float]:
-    times = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        zraster.render(scene)
-        times.append(time.perf_counter() - t)
-    return times
-
-
 def _unlike(image: np.ndarray, exact: np.ndarray) -> dict:
     diff = np.abs(image.astype(int) - exact.astype(int)).max(axis=-1)
     return {"off_by_one": int((diff == 1).sum()), "off_by_more": int((diff > 1).sum())}
@@ -140,9 +131,10 @@ def references(docs: dict, wide: dict) -> dict:
     return out
 
 
-def measure(docs: dict, wide: dict, refs: dict, cap: int, reps: int) -> dict:
-    """Every variant of every scene on the core this process loaded (whose cap is `cap`)."""
-    rows = []
+def measure(docs: dict, wide: dict, refs: dict, cap: int) -> tuple[list, list, list]:
+    """The errors of every variant of every scene on the core this process loaded (whose cap
+    is `cap`): its rows, the strips' rows, and the loaded scenes, timed later in that order."""
+    rows, scenes_loaded = [], []
     for i, (name, doc) in enumerate(docs.items()):
         truth = refs[f"truth {i}"].astype(float)
         ref_depth = refs[f"depth {i}"]
@@ -154,7 +146,6 @@ def measure(docs: dict, wide: dict, refs: dict, cap: int, reps: int) -> dict:
             mse = float((diff ** 2).mean())
             row = {"scene": name, "depth": depth, "samples": samples, "cap": cap,
                    "bits": subpixel_bits(cap, scene.width, scene.height),
-                   "times": _seconds(scene, reps),
                    "psnr": math.inf if mse == 0 else 10 * math.log10(255 ** 2 / mse),
                    "max_levels": int(diff.max()), "off_by_more_than_one": float((diff.max(axis=-1) > 1).mean()),
                    **_unlike(result.image, refs[f"exact {i} {samples}"])}
@@ -164,13 +155,26 @@ def measure(docs: dict, wide: dict, refs: dict, cap: int, reps: int) -> dict:
                 row["depth_error"] = float(np.max(np.abs(core_depth[both] - ref_depth[both]) / ref_depth[both])) if both.any() else 0.0
                 row["coverage_mismatch"] = int((np.isfinite(ref_depth) != np.isfinite(core_depth)).sum())
             rows.append(row)
+            scenes_loaded.append(scene)
     wide_rows = []
     for j, ((side, samples, across), doc) in enumerate(wide.items()):
         scene = zraster.load(doc)
         wide_rows.append({"side": side, "samples": samples, "strip": "row" if across else "column", "cap": cap,
                           "bits": subpixel_bits(cap, scene.width, scene.height),
-                          "times": _seconds(scene, reps), **_unlike(zraster.render(scene), refs[f"strip {j}"])})
-    return {"rows": rows, "wide": wide_rows}
+                          **_unlike(zraster.render(scene), refs[f"strip {j}"])})
+        scenes_loaded.append(scene)
+    return rows, wide_rows, scenes_loaded
+
+
+def serve_renders(scenes_loaded: list) -> None:
+    """A worker's loop: each line on stdin names a scene by index; one render of it on one
+    thread (a second worker, on a shared machine, waits out other processes' time slices,
+    ~4 ms, which would hide the differences measured), its seconds on stdout."""
+    for line in sys.stdin:
+        scene = scenes_loaded[int(line)]
+        t = time.perf_counter()
+        zraster.render(scene, threads=1)
+        print(time.perf_counter() - t, flush=True)
 
 
 def build_core(bits: int, build: Path) -> Path:
@@ -183,24 +187,43 @@ def build_core(bits: int, build: Path) -> Path:
     return out / "core" / "libzraster.so"
 
 
-def _merged(rows: list[dict], again: list[dict]) -> list[dict]:
-    """Another round's rows, the same in the same order: their times added to the first's."""
-    if not rows:
-        return again
-    for r, a in zip(rows, again):
-        r["times"] += a["times"]
-    return rows
+class Worker:
+    """A process measuring one core library (None: the installed core)."""
+
+    def __init__(self, library: Path | None, cap: int, refs_path: Path, quick: bool):
+        env = dict(os.environ)
+        if library is not None:
+            env["ZRASTER_CORE_LIBRARY"] = str(library)
+        command = [sys.executable, "-m", "bench.accuracy", "--child", str(cap), "--references", str(refs_path)]
+        self.proc = subprocess.Popen(command + ["--quick"] * quick, cwd=ROOT, env=env, text=True,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        measured = json.loads(self.proc.stdout.readline())
+        self.rows, self.wide = measured["rows"], measured["wide"]
+        for r in self.rows + self.wide:
+            r["times"] = []
+
+    def time(self, index: int) -> float:
+        self.proc.stdin.write(f"{index}\n")
+        self.proc.stdin.flush()
+        return float(self.proc.stdout.readline())
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        if self.proc.wait() != 0:
+            raise RuntimeError(f"bench.accuracy worker exited with {self.proc.returncode}")
 
 
-def measure_core(library: Path | None, cap: int, refs_path: Path, quick: bool, reps: int) -> dict:
-    """measure() in a fresh process on `library` (None: the installed core)."""
-    env = dict(os.environ)
-    if library is not None:
-        env["ZRASTER_CORE_LIBRARY"] = str(library)
-    command = [sys.executable, "-m", "bench.accuracy", "--child", str(cap), "--references", str(refs_path),
-               "--reps", str(reps)] + ["--quick"] * quick
-    out = subprocess.run(command, cwd=ROOT, env=env, check=True, capture_output=True, text=True)
-    return json.loads(out.stdout)
+def time_renders(workers: list[Worker], reps: int) -> None:
+    """Every scene `reps` times on every worker, one render each in turn, so that the shared
+    machine's load hits all precisions alike; the median of each scene's times."""
+    items = len(workers[0].rows) + len(workers[0].wide)
+    for _ in range(reps):
+        for index in range(items):
+            for w in workers:
+                (w.rows + w.wide)[index]["times"].append(w.time(index))
+    for w in workers:
+        for r in w.rows + w.wide:
+            r["seconds"] = statistics.median(r.pop("times"))
 
 
 def _nearer_always_wins(ratio: float, fraction: float, tilt: float, gap: float, depth: str, projection: str) -> bool:
@@ -317,7 +340,7 @@ def plot(rows: list[dict], path: Path) -> None:
             filled = {"color": color} if depth == "plane" else {"facecolors": "none", "edgecolors": color}
             ax.scatter(t, psnr, marker=marker, s=size, **filled, label=f"{depth}, {samples} sample{'s' * (samples > 1)}")
     ax.set_xscale("log")
-    ax.set_xlabel("render time, all scenes (ms, median of runs)")
+    ax.set_xlabel("render time on one thread, all scenes (ms, median of runs)")
     ax.set_ylabel("mean PSNR against a 64-sample float64 reference (dB)")
     ax.set_title("zraster: run time against error, one point per variant")
     ax.grid(True, which="both", alpha=0.3)
@@ -330,34 +353,32 @@ def plot(rows: list[dict], path: Path) -> None:
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.accuracy")
     p.add_argument("--quick", action="store_true", help="small scenes, few repetitions, the installed core only")
-    p.add_argument("--reps", type=int, default=None, help="timed repetitions per variant and round (default 3, quick 2)")
-    p.add_argument("--rounds", type=int, default=None,
-                   help="rounds through all precisions, each in turn, so that the machine's load hits them alike "
-                        "(default 5, quick 1)")
+    p.add_argument("--reps", type=int, default=None,
+                   help="timed renders per variant and precision, alternating between precisions (default 15, quick 2)")
     p.add_argument("--bits", help="sub-pixel precisions to build and measure (default 8,12,14,16; quick: none)")
     p.add_argument("--out", type=Path, help="write accuracy.md and images/accuracy.png here")
-    p.add_argument("--child", type=int, help=argparse.SUPPRESS)  # measure this process's core, cap given
+    p.add_argument("--child", type=int, help=argparse.SUPPRESS)  # a Worker: this process's core, its cap
     p.add_argument("--references", type=Path, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    reps = args.reps or (2 if args.quick else 3)
-    rounds = args.rounds or (1 if args.quick else 5)
+    reps = args.reps or (2 if args.quick else 15)
     docs, wide = scenes(args.quick), strips(args.quick)
     if args.child is not None:
         with np.load(args.references) as refs:
-            print(json.dumps(measure(docs, wide, dict(refs), args.child, reps)))
+            rows, wide_rows, loaded = measure(docs, wide, dict(refs), args.child)
+        print(json.dumps({"rows": rows, "wide": wide_rows}), flush=True)
+        serve_renders(loaded)
         return 0
     bits = [int(b) for b in args.bits.split(",")] if args.bits else ([] if args.quick else list(PRECISIONS))
-    rows, wide_rows = [], []
     with tempfile.TemporaryDirectory(prefix="zraster-accuracy-") as tmp:
         refs_path = Path(tmp) / "references.npz"
         np.savez(refs_path, **references(docs, wide))
         builds = [(cap, build_core(cap, ROOT / "build" / "accuracy")) for cap in bits] or [(DEFAULT_BITS, None)]
-        for _ in range(rounds):
-            passes = [measure_core(library, cap, refs_path, args.quick, reps) for cap, library in builds]
-            rows, wide_rows = _merged(rows, sum((m["rows"] for m in passes), [])), \
-                _merged(wide_rows, sum((m["wide"] for m in passes), []))
-    for r in rows + wide_rows:
-        r["seconds"] = statistics.median(r["times"])
+        workers = [Worker(library, cap, refs_path, args.quick) for cap, library in builds]
+        time_renders(workers, reps)
+        for w in workers:
+            w.close()
+    rows = sum((w.rows for w in workers), [])
+    wide_rows = sum((w.wide for w in workers), [])
     precision = depth_precision(args.quick)
     command = "python -m bench.accuracy" + (" --quick" if args.quick else "") + (f" --bits {args.bits}" if args.bits else "") \
         + (f" --out {args.out}" if args.out else "")
@@ -375,8 +396,11 @@ def main(argv: list[str]) -> int:
 def _report(command: str, main_table: str, cost: str, wide: str, precision: str) -> str:
     return f"""# Accuracy: run time against error
 
-Made by `{command}` on the project's 2-core machine; times are medians of repeated
-renders in one process, so compare them with each other, not across machines.
+Made by `{command}` on the project's 2-core machine, shared with other builds. Times are
+medians of 15 renders on one thread (a second worker there waits out other processes' time
+slices, ~4 ms, which would hide the differences measured); each precision's core runs in a
+process of its own, and the renders alternate between them, one each in turn. Compare the
+times with each other, not across machines.
 
 ## Sub-pixel precision per image size
 Vertices are snapped to 1/2^b px for coverage (exact int64 edge functions, the top-left
@@ -406,8 +430,15 @@ against the exact reference at the same samples (plane depth; 1, 4 and 16 sample
 
 {cost}
 
+Every build shades from the unsnapped coordinates, so what the lower precisions get wrong
+is coverage alone: a sample within half a snap step of an edge that snapping hands to the
+neighbouring triangle or to the background (at 8 bits, 1/512 px). The raster loop is the
+same int64 adds at every precision, and exactness costs no frame time: 12, 14 and 16 bits
+agree within this machine's noise, and the 8-bit build is no faster.
+
 The widest images, 4 px strips 90 degrees across: a floor of 10^5 units through the near
-plane under the eye, and spheres on it (1 and 16 samples):
+plane under the eye, cut by the guard band on both sides, and spheres on it (1 and 16
+samples). The bits are those each cap gives at that size:
 
 {wide}
 

@@ -25,7 +25,7 @@ struct Edge {
 
 // E(p) of edge a->b at the point (px, py), in subpixels.
 int64_t edge_function(const Vertex &a, const Vertex &b, int64_t px, int64_t py) {
-    int64_t dx = int64_t(b.X) - a.X, dy = int64_t(b.Y) - a.Y;  // two int32s apart can exceed int32
+    int64_t dx = int64_t(b.X) - a.X, dy = int64_t(b.Y) - a.Y;  // within kSubpixelLimit, 2^31 apart may be
     return dx * (py - a.Y) - dy * (px - a.X);
 }
 

@@ -112,9 +112,9 @@ __attribute__((noinline)) void outside_weights(const Frame &f, const Vertex *v[3
 // frame took ~3% longer.
 ZR_INLINE void sample_weights(const Frame &f, const Vertex *v[3], const VertexRest *rest[3], int64_t k, int64_t r,
                               double w[3]) {
-    // The sample's centre, (k + 1/2) / n px, exact and without a division: n is 1, 2 or 4.
-    const int scale = 2 - f.n_shift;
-    const double px = double((2 * k + 1) << scale) * 0.125, py = double((2 * r + 1) << scale) * 0.125;
+    // The sample's centre, (k + 1/2) / n px, in eighths of a pixel: exact, and no division.
+    const int to_eighths = 2 - f.n_shift;
+    const double px = double((2 * k + 1) << to_eighths) * 0.125, py = double((2 * r + 1) << to_eighths) * 0.125;
     const Vertex *a[3] = {v[1], v[2], v[0]}, *b[3] = {v[2], v[0], v[1]};
     double sum = 0;
     for (int i = 0; i < 3; ++i) {

@@ -40,6 +40,8 @@ from zraster.render import _pack  # noqa: E402  (timed alone: the binding's part
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 import reference  # noqa: E402  (its look_at and perspective, the same matrices as glm's)
 
+SWEEP_SECTION = "## Along the knobs: the sweep"  # bench.sweep's section at the end, kept when this rewrites the file
+
 LIGHTS = [{"type": "point", "position": [5, 8, 10], "intensity": [0.9, 0.9, 0.85]},
           {"type": "directional", "direction": [-1, -1, -1], "intensity": 0.3}]
 
@@ -109,8 +111,8 @@ void main() {
 FRAGMENT = """
 #version 330
 uniform vec3 eye; uniform vec3 ambient; uniform int n_lights;
-uniform vec4 light_where[8];   // w = 1: point position; w = 0: direction toward the light
-uniform vec3 light_intensity[8];
+uniform vec4 light_where[LIGHTS];   // w = 1: point position; w = 0: direction toward the light
+uniform vec3 light_intensity[LIGHTS];
 in vec3 v_pos; in vec3 v_normal; in vec3 v_color; in vec4 v_k;
 out vec4 color;
 void main() {
@@ -156,20 +158,34 @@ def gl_inputs(doc: dict) -> dict:
     for light in scene.lights:
         if light.type == "directional":
             where.append((*(-np.asarray(light.direction) / np.linalg.norm(light.direction)), 0.0))
+            intensity.append(tuple(light.intensity))
         else:
-            where.append((*light.position, 1.0))
-        intensity.append(tuple(light.intensity))
+            for position, share in light_points(light):
+                where.append((*position, 1.0))
+                intensity.append(share)
     return {"vertices": np.vstack(parts).astype("f4"), "index": np.vstack(index).astype("u4"), "size": np.array([W, H]),
             "view_proj": vp.T.astype("f4"), "eye": np.array(cam.eye), "ambient": np.array(scene.ambient),
             "background": np.array(scene.background), "where": np.array(where, "f4").reshape(-1, 4),
             "intensity": np.array(intensity, "f4").reshape(-1, 3)}
 
 
+def light_points(light) -> list[tuple[tuple, tuple]]:
+    """(position, intensity) of the point lights a point or area light is: an area light is
+    its nu x nv grid of points, each with its share (the scene format's rule)."""
+    if light.type == "point":
+        return [(tuple(light.position), tuple(light.intensity))]
+    (nu, nv), p, u, v = light.samples, np.asarray(light.position), np.asarray(light.u), np.asarray(light.v)
+    share = tuple(np.asarray(light.intensity) / (nu * nv))
+    return [(tuple(p + ((a + 0.5) / nu - 0.5) * u + ((b + 0.5) / nv - 0.5) * v), share)
+            for a in range(nu) for b in range(nv)]
+
+
 class Llvmpipe:
     def __init__(self, gl: dict):
         import moderngl
         self.ctx = moderngl.create_standalone_context(backend="egl")
-        self.program = self.ctx.program(vertex_shader=VERTEX, fragment_shader=FRAGMENT)
+        capacity = max(8, len(gl["where"]))  # the shader's light arrays: 8, or as many as the scene has
+        self.program = self.ctx.program(vertex_shader=VERTEX, fragment_shader=FRAGMENT.replace("LIGHTS", str(capacity)))
         vbo = self.ctx.buffer(gl["vertices"].tobytes())
         ibo = self.ctx.buffer(gl["index"].tobytes())
         self.vao = self.ctx.vertex_array(self.program, [(vbo, "3f 3f 3f 4f", "in_pos", "in_normal", "in_color", "in_k")],
@@ -184,8 +200,8 @@ class Llvmpipe:
         n = len(gl["where"])
         self.program["n_lights"].value = n
         if n:
-            self.program["light_where"].write(np.vstack([gl["where"], np.zeros((8 - n, 4), "f4")]).tobytes())
-            self.program["light_intensity"].write(np.vstack([gl["intensity"], np.zeros((8 - n, 3), "f4")]).tobytes())
+            self.program["light_where"].write(np.vstack([gl["where"], np.zeros((capacity - n, 4), "f4")]).tobytes())
+            self.program["light_intensity"].write(np.vstack([gl["intensity"], np.zeros((capacity - n, 3), "f4")]).tobytes())
         self.ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
 
     def frame(self) -> np.ndarray:
@@ -644,7 +660,9 @@ def main(argv: list[str]) -> int:
     print(text)
     plot(r, args.out / "images" / "speed.png")
     cmd = "python -m bench.speed" + (" --quick" if args.quick else "") + f" --reps {args.reps} --out {args.out}"
-    (args.out / "performance.md").write_text(
+    path = args.out / "performance.md"
+    sweep = path.read_text().partition(SWEEP_SECTION)[1:] if path.is_file() else ("", "")
+    path.write_text(
         f"# Performance: zraster against llvmpipe\n\nMade by `{cmd}` on the project's 2-core machine, both "
         "renderers in one run, alternating; medians. Absolute times drift on shared machines: read the ratios.\n"
         "llvmpipe draws the same world-space triangles with back-face culling and a GLSL shader of the scene "
@@ -658,7 +676,7 @@ def main(argv: list[str]) -> int:
         "runs with OPENBLAS_NUM_THREADS=1: "
         "without it numpy's OpenBLAS pool spins for ~0.1 s after numpy starts, on the cores a first render "
         "needs.\n\n"
-        f"![time against triangles and pixels](images/speed.png)\n\n{text}\n")
+        f"![time against triangles and pixels](images/speed.png)\n\n{text}\n" + ("\n" if sweep[0] else "") + "".join(sweep))
     print(f"wrote {args.out / 'performance.md'}")
     return 0
 

@@ -127,10 +127,77 @@ double srgb_encode(double c) {
     return c <= 0.0031308 ? 12.92 * c : 1.055 * std::pow(c, 1 / 2.4) - 0.055;
 }
 
+ZR_INLINE double clamp_unit(double c) { return std::min(1.0, std::max(0.0, c)); }  // NaN -> 0
+
+// The stored sRGB level of c by the curve itself: a pow per channel. Only SrgbLevels calls it.
+uint8_t srgb_level_by_curve(double c) {
+    return uint8_t(int(255 * srgb_encode(clamp_unit(c)) + 0.5));  // floor: the value is positive
+}
+
+// The sRGB levels without a pow (a pow per channel was most of a 4-sample frame's resolve):
+// the smallest intensities of levels 1..255, found once by bisecting srgb_level_by_curve over
+// the doubles, give its level to every intensity, as the curve's levels rise monotonically
+// (tests/test_srgb_levels.py checks them around each boundary). A bucket of the clamped
+// intensity's exponent and top 7 mantissa bits holds at most one of them: a level is a lookup
+// and one compare.
+class SrgbLevels {
+public:
+    SrgbLevels() {
+        first_[0] = 0;
+        for (int level = 1; level < 256; ++level) first_[level] = smallest_of(level);
+        first_[256] = std::numeric_limits<double>::infinity();
+        int level = 0;
+        for (uint64_t b = 0; b < kBuckets; ++b) {
+            const double low = from_bits(kLowest + (b << kBucketShift));
+            while (level < 255 && first_[level + 1] <= low) ++level;
+            start_[b] = uint8_t(level);
+        }
+    }
+
+    ZR_INLINE uint8_t operator()(double c) const {
+        c = clamp_unit(c);
+        uint64_t bits;
+        std::memcpy(&bits, &c, sizeof bits);
+        if (bits < kLowest) return 0;  // below the first level's smallest intensity
+        const unsigned level = start_[(bits - kLowest) >> kBucketShift];
+        return uint8_t(level + (c >= first_[level + 1]));
+    }
+
+private:
+    static constexpr uint64_t kLowest = uint64_t(1023 - 14) << 52;  // 2^-14 < level 1's ~1.5e-4
+    static constexpr int kBucketShift = 52 - 7;
+    static constexpr uint64_t kBuckets = (((uint64_t(1023) << 52) - kLowest) >> kBucketShift) + 1;  // to 1.0
+
+    static double from_bits(uint64_t bits) {
+        double c;
+        std::memcpy(&c, &bits, sizeof c);
+        return c;
+    }
+
+    // Non-negative doubles are ordered as their bits: bisect those of [0, 1].
+    static double smallest_of(int level) {
+        uint64_t low = 0, high = uint64_t(1023) << 52;
+        while (low < high) {
+            const uint64_t mid = low + (high - low) / 2;
+            if (srgb_level_by_curve(from_bits(mid)) >= level) high = mid;
+            else low = mid + 1;
+        }
+        return from_bits(low);
+    }
+
+    double first_[257];
+    uint8_t start_[kBuckets];
+};
+
+// A constant of the encoding, built on first use (thread-safe), shared by every render.
+const SrgbLevels &srgb_levels() {
+    static const SrgbLevels levels;
+    return levels;
+}
+
 uint8_t quantize(double c, bool srgb) {
-    c = std::min(1.0, std::max(0.0, c));
-    if (srgb) c = srgb_encode(c);
-    return uint8_t(int(255 * c + 0.5));  // floor: the value is positive; no libm call
+    if (srgb) return srgb_levels()(c);
+    return uint8_t(int(255 * clamp_unit(c) + 0.5));  // floor: the value is positive; no libm call
 }
 
 }  // namespace
@@ -144,7 +211,8 @@ void store_pixels(const Frame &f, const zr_target &target, size_t first, const d
     uint8_t *out = target.rgb8 + 3 * first;
     const size_t n = 3 * count;
     if (f.scene.encoding == ZR_ENCODE_SRGB) {
-        for (size_t j = 0; j < n; ++j) out[j] = quantize(in[j], true);
+        const SrgbLevels &level = srgb_levels();
+        for (size_t j = 0; j < n; ++j) out[j] = level(in[j]);
     } else {
         for (size_t j = 0; j < n; ++j) out[j] = uint8_t(int(255 * std::min(1.0, std::max(0.0, in[j])) + 0.5));
     }

@@ -228,13 +228,15 @@ constexpr int kLanes = kLightBatch;  // points lit together: the lighting loops 
 constexpr int kLaneVector = 4;       // doubles in an AVX2 vector; kLanes is a multiple of it
 static_assert(kLanes % kLaneVector == 0, "whole vectors of lanes");
 
-// Points of one object (Phong samples, Gouraud vertices, flat faces), as structure of
-// arrays so that the lighting loops compile to vector instructions; lane i ends up as
-// intensity (r, g, b)[i].
+// Points to light (Phong samples, Gouraud vertices, flat faces), each with its material,
+// as structure of arrays so that the lighting loops compile to vector instructions; lane i
+// ends up as intensity (r, g, b)[i].
 struct Lanes {
     int n = 0;
     bool unit_normals = false;  // normalized already: normalizing again could move a bit
+    bool one_material = true;  // every lane's material equals lane 0's (same_material)
     int32_t k[kLanes];  // the sample's column
+    const zr_material *material[kLanes];
     double px[kLanes], py[kLanes], pz[kLanes];  // world position
     double nx[kLanes], ny[kLanes], nz[kLanes];  // interpolated normal, flipped on a back face
     double r[kLanes], g[kLanes], b[kLanes];
@@ -270,25 +272,77 @@ ZR_INLINE void power_lanes(int n, double *x, double ns) {
     for (int i = 0; i < n; ++i) x[i] = specular_power(x[i], ns);
 }
 
+// x^ns per lane, each with its own ns: as power_lanes, the whole exponents' squarings run to
+// the largest one, a lane multiplying by 1 (exact) where its exponent has no such bit.
+ZR_INLINE void power_lanes_each(int n, double *x, const double *ns) {
+    double result[kLanes], base[kLanes], at_zero[kLanes];
+    unsigned e[kLanes], largest = 0;
+    bool whole = true;
+    for (int i = 0; i < n; ++i) {
+        whole = whole && ns[i] <= 4096 && ns[i] == std::floor(ns[i]);
+        e[i] = whole ? unsigned(ns[i]) : 0;
+        largest |= e[i];
+        result[i] = 1, base[i] = x[i], at_zero[i] = ns[i] == 0 ? 1.0 : 0.0;
+    }
+    if (!whole) {
+        for (int i = 0; i < n; ++i) x[i] = specular_power(x[i], ns[i]);
+        return;
+    }
+    for (unsigned bit = 1; bit <= largest; bit <<= 1) {
+        for (int i = 0; i < n; ++i) result[i] *= (e[i] & bit) ? base[i] : 1.0;
+        for (int i = 0; i < n; ++i) base[i] *= base[i];
+    }
+    for (int i = 0; i < n; ++i) x[i] = x[i] > 0 ? result[i] : at_zero[i];
+}
+
 // Fills the lanes from s.n up to a whole vector with copies of lane 0 and returns that
 // width: a loop's scalar remainder costs a lane what a vector costs four, and a row's run
-// of one object's samples is short (unpadded, the 400k frame's shading took ~3% longer).
+// of samples may be short (unpadded, the 400k frame's shading took ~3% longer).
 ZR_INLINE int pad_lanes(Lanes &s) {
     const int width = (s.n + kLaneVector - 1) / kLaneVector * kLaneVector;
     for (int i = s.n; i < width; ++i) {
         s.px[i] = s.px[0], s.py[i] = s.py[0], s.pz[i] = s.pz[0];
         s.nx[i] = s.nx[0], s.ny[i] = s.ny[0], s.nz[i] = s.nz[0];
+        s.material[i] = s.material[0];
     }
     return width;
 }
 
+// Each lane's material, as illuminate() uses it.
+struct LaneMaterials {
+    bool one_ns = true;  // every lane's shininess is lane 0's: one exponent for all
+    bool any_specular = false;
+    double kdC[3][kLanes], ambient[3][kLanes], ks[kLanes], ns[kLanes];
+};
+
+// One material (kOne): lane 0's values stand for every lane's.
+template <bool kOne>
+ZR_INLINE void gather_materials(const Frame &f, const Lanes &s, int n, LaneMaterials &m) {
+    for (int i = 0; i < (kOne ? 1 : n); ++i) {
+        const zr_material &mi = *s.material[i];
+        m.one_ns = m.one_ns && mi.ns == s.material[0]->ns;
+        m.any_specular = m.any_specular || mi.ks > 0;
+        const double C[3] = {mi.color[0], mi.color[1], mi.color[2]};
+        m.kdC[0][i] = mi.kd * C[0], m.kdC[1][i] = mi.kd * C[1], m.kdC[2][i] = mi.kd * C[2];
+        m.ambient[0][i] = mi.ka * f.ambient.r * C[0];
+        m.ambient[1][i] = mi.ka * f.ambient.g * C[1];
+        m.ambient[2][i] = mi.ka * f.ambient.b * C[2];
+        m.ks[i] = mi.ks, m.ns[i] = mi.ns;
+    }
+}
+
 // illuminate() across the lanes, the same operations in the same order per lane; lanes
-// are independent, so the copies padding the last vector change none of the others.
-ZR_INLINE void light_lanes_body(const Frame &f, const zr_material &m, Lanes &s, LightingCount &count) {
+// are independent, so the copies padding the last vector change none of the others. Lanes
+// of one material (kOne) read its values as constants: per lane, a scene of one material
+// shaded ~40% slower with 8 lights. A lane without specular (ks 0) among others adds +0
+// where illuminate() adds nothing: the same bits, as kd C (N.L) of a lit lane is not -0.
+template <bool kOne>
+ZR_INLINE void light_lanes_body(const Frame &f, Lanes &s, LightingCount &count) {
     const int filled = s.n, n = pad_lanes(s);  // n: the loops' width
     const bool blinn = f.scene.specular == ZR_SPEC_BLINN;
-    const double C[3] = {m.color[0], m.color[1], m.color[2]};
-    const double kdC[3] = {m.kd * C[0], m.kd * C[1], m.kd * C[2]};
+    LaneMaterials m;
+    gather_materials<kOne>(f, s, n, m);
+    const int at = kOne ? 0 : 1;  // lane i's values are at index at * i
     double vx[kLanes], vy[kLanes], vz[kLanes], lx[kLanes], ly[kLanes], lz[kLanes], ndl[kLanes], x[kLanes];
     if (!s.unit_normals) normalize_lanes(n, s.nx, s.ny, s.nz);
     if (f.camera.ortho) {
@@ -298,8 +352,7 @@ ZR_INLINE void light_lanes_body(const Frame &f, const zr_material &m, Lanes &s, 
             vx[i] = f.camera.eye.x - s.px[i], vy[i] = f.camera.eye.y - s.py[i], vz[i] = f.camera.eye.z - s.pz[i];
         normalize_lanes(n, vx, vy, vz);
     }
-    const double ambient[3] = {m.ka * f.ambient.r * C[0], m.ka * f.ambient.g * C[1], m.ka * f.ambient.b * C[2]};
-    for (int i = 0; i < n; ++i) s.r[i] = ambient[0], s.g[i] = ambient[1], s.b[i] = ambient[2];
+    for (int i = 0; i < n; ++i) s.r[i] = m.ambient[0][at * i], s.g[i] = m.ambient[1][at * i], s.b[i] = m.ambient[2][at * i];
     count.evaluations += uint64_t(filled);
     for (const PointLight &light : f.lights) {
         if (light.directional) {
@@ -311,12 +364,12 @@ ZR_INLINE void light_lanes_body(const Frame &f, const zr_material &m, Lanes &s, 
         }
         for (int i = 0; i < n; ++i) ndl[i] = s.nx[i] * lx[i] + s.ny[i] * ly[i] + s.nz[i] * lz[i];
         const double I[3] = {light.intensity.r, light.intensity.g, light.intensity.b};
-        if (!(m.ks > 0)) {
+        if (!m.any_specular) {
             for (int i = 0; i < n; ++i) {
                 const bool lit = ndl[i] > 0;  // unlit side, zero normal, or light at the point
-                s.r[i] += only_if(lit, I[0] * (kdC[0] * ndl[i]));
-                s.g[i] += only_if(lit, I[1] * (kdC[1] * ndl[i]));
-                s.b[i] += only_if(lit, I[2] * (kdC[2] * ndl[i]));
+                s.r[i] += only_if(lit, I[0] * (m.kdC[0][at * i] * ndl[i]));
+                s.g[i] += only_if(lit, I[1] * (m.kdC[1][at * i] * ndl[i]));
+                s.b[i] += only_if(lit, I[2] * (m.kdC[2][at * i] * ndl[i]));
             }
             continue;
         }
@@ -332,15 +385,16 @@ ZR_INLINE void light_lanes_body(const Frame &f, const zr_material &m, Lanes &s, 
                 x[i] = rx * vx[i] + ry * vy[i] + rz * vz[i];
             }
         }
-        power_lanes(n, x, m.ns);
+        if (kOne || m.one_ns) power_lanes(n, x, m.ns[0]);
+        else power_lanes_each(n, x, m.ns);
         uint64_t lit_lanes = 0;
-        for (int i = 0; i < filled; ++i) lit_lanes += ndl[i] > 0;
+        for (int i = 0; i < filled; ++i) lit_lanes += (ndl[i] > 0) & (m.ks[at * i] > 0);
         for (int i = 0; i < n; ++i) {
             const bool lit = ndl[i] > 0;
-            const double spec = m.ks * x[i];
-            s.r[i] += only_if(lit, I[0] * (kdC[0] * ndl[i] + spec));
-            s.g[i] += only_if(lit, I[1] * (kdC[1] * ndl[i] + spec));
-            s.b[i] += only_if(lit, I[2] * (kdC[2] * ndl[i] + spec));
+            const double spec = kOne ? m.ks[0] * x[i] : m.ks[i] > 0 ? m.ks[i] * x[i] : 0.0;
+            s.r[i] += only_if(lit, I[0] * (m.kdC[0][at * i] * ndl[i] + spec));
+            s.g[i] += only_if(lit, I[1] * (m.kdC[1][at * i] * ndl[i] + spec));
+            s.b[i] += only_if(lit, I[2] * (m.kdC[2][at * i] * ndl[i] + spec));
         }
         count.specular += lit_lanes;
     }
@@ -349,26 +403,27 @@ ZR_INLINE void light_lanes_body(const Frame &f, const zr_material &m, Lanes &s, 
 // One copy per instruction set, picked per render (zr_scene.simd). No FMA anywhere
 // (-ffp-contract=off), and IEEE add, multiply, divide and sqrt are exact per lane, so
 // every copy gives the same bits.
-void light_lanes_baseline(const Frame &f, const zr_material &m, Lanes &s, LightingCount &count) {
-    light_lanes_body(f, m, s, count);
+void light_lanes_baseline(const Frame &f, Lanes &s, LightingCount &count) {
+    if (s.one_material) light_lanes_body<true>(f, s, count);
+    else light_lanes_body<false>(f, s, count);
 }
 #if defined(__x86_64__)
-__attribute__((target("avx2"))) void light_lanes_avx2(const Frame &f, const zr_material &m, Lanes &s,
-                                                       LightingCount &count) {
-    light_lanes_body(f, m, s, count);
+__attribute__((target("avx2"))) void light_lanes_avx2(const Frame &f, Lanes &s, LightingCount &count) {
+    if (s.one_material) light_lanes_body<true>(f, s, count);
+    else light_lanes_body<false>(f, s, count);
 }
-__attribute__((target("avx512f"))) void light_lanes_avx512(const Frame &f, const zr_material &m, Lanes &s,
-                                                           LightingCount &count) {
-    light_lanes_body(f, m, s, count);
+__attribute__((target("avx512f"))) void light_lanes_avx512(const Frame &f, Lanes &s, LightingCount &count) {
+    if (s.one_material) light_lanes_body<true>(f, s, count);
+    else light_lanes_body<false>(f, s, count);
 }
 #endif
 
-void light_lanes(const Frame &f, const zr_material &m, Lanes &s, LightingCount &count) {
+void light_lanes(const Frame &f, Lanes &s, LightingCount &count) {
 #if defined(__x86_64__)
-    if (f.simd == ZR_SIMD_AVX512) return light_lanes_avx512(f, m, s, count);
-    if (f.simd == ZR_SIMD_AVX2) return light_lanes_avx2(f, m, s, count);
+    if (f.simd == ZR_SIMD_AVX512) return light_lanes_avx512(f, s, count);
+    if (f.simd == ZR_SIMD_AVX2) return light_lanes_avx2(f, s, count);
 #endif
-    light_lanes_baseline(f, m, s, count);
+    light_lanes_baseline(f, s, count);
 }
 
 }  // namespace
@@ -387,8 +442,9 @@ void LightQueue::flush() {
     for (int i = 0; i < n_; ++i) {
         s.px[i] = position_[i].x, s.py[i] = position_[i].y, s.pz[i] = position_[i].z;
         s.nx[i] = normal_[i].x, s.ny[i] = normal_[i].y, s.nz[i] = normal_[i].z;
+        s.material[i] = material_;
     }
-    light_lanes(f_, *material_, s, count_);
+    light_lanes(f_, s, count_);
     for (int i = 0; i < n_; ++i) *out_[i] = dvec3(s.r[i], s.g[i], s.b[i]);
     n_ = 0;
 }
@@ -406,26 +462,29 @@ void gather_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, Lanes &s) {
     dvec3 N = w[0] * rest[0]->normal + w[1] * rest[1]->normal + w[2] * rest[2]->normal;
     if (tri.back) N = -N;  // exact: normalizing commutes with the sign
     const int i = s.n++;
+    const zr_material &m = f.scene.objects[tri.object].material;
+    if (i > 0 && &m != s.material[i - 1]) s.one_material = s.one_material && same_material(m, *s.material[0]);
     s.k[i] = int32_t(k);
+    s.material[i] = &m;
     s.px[i] = P.x, s.py[i] = P.y, s.pz[i] = P.z;
     s.nx[i] = N.x, s.ny[i] = N.y, s.nz[i] = N.z;
 }
 
-// Every sample in the lanes has the material of object, the last one added (same_material).
-void flush_lanes(const Frame &f, uint32_t object, Lanes &s, dvec3 *row, LightingCount &count) {
+void flush_lanes(const Frame &f, Lanes &s, dvec3 *row, LightingCount &count) {
     if (s.n == 0) return;
-    light_lanes(f, f.scene.objects[object].material, s, count);
+    light_lanes(f, s, count);
     for (int i = 0; i < s.n; ++i) row[s.k[i]] = dvec3(s.r[i], s.g[i], s.b[i]);
     s.n = 0;
+    s.one_material = true;
 }
 
 // One row of samples into `row`: its shading where a triangle is, else the background
 // (left unwritten with one sample per pixel: store_row writes its code itself); Phong
-// samples are lit in lanes, one material at a time.
+// samples are lit in lanes, whatever their objects' materials (a lane holds its own: one
+// material at a time, 100 materials on 10k tiles broke the lanes into runs of ~10).
 void shade_row(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 *row) {
     const bool lanes = f.scene.shading == ZR_SHADE_PHONG && !f.scene.debug_faces;
     Lanes s;
-    uint32_t object = kNoTriangle;
     for (int64_t k = 0; k < f.sw; ++k) {
         uint32_t t = owner[k];
         if (t == kNoTriangle) {  // a run of background at once (per sample, the look-ahead cost a 400k frame ~4%)
@@ -445,14 +504,10 @@ void shade_row(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 
             row[k] = shade_sample(f, t, k, r, b.lighting);
             continue;
         }
-        const uint32_t next = f.triangles[t].object;
-        if (s.n == kLanes || (next != object && s.n > 0 &&
-                              !same_material(f.scene.objects[next].material, f.scene.objects[object].material)))
-            flush_lanes(f, object, s, row, b.lighting);
-        object = next;
+        if (s.n == kLanes) flush_lanes(f, s, row, b.lighting);
         gather_sample(f, t, k, r, s);
     }
-    flush_lanes(f, object, s, row, b.lighting);
+    flush_lanes(f, s, row, b.lighting);
 }
 
 // `count` copies of the three channels `pixel` from `out` on: the first pixel, then the run

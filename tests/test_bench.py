@@ -6,6 +6,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pytest
+
+import zraster
+from bench import speed, sweep
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -30,14 +36,6 @@ def test_color_benchmark_prints_rates_and_agreement():
 
 
 # The sweep's scenes, generated as the sweep generates them (its timing is not run here).
-
-from dataclasses import replace  # noqa: E402
-
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-import zraster  # noqa: E402
-from bench import speed, sweep  # noqa: E402
 
 SWEEP_POINTS = [(knob, label, p) for knob, points in sweep.knobs().items() for label, p in points]
 

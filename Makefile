@@ -8,7 +8,7 @@ PORT ?= 8000
 PY := $(VENV)/bin/python
 SOURCES := $(shell find core service -type f -not -path '*/__pycache__/*') CMakeLists.txt pyproject.toml
 
-.PHONY: serve test deps core-test pytest sanitize fuzz fuzz-slice stress openapi bench bench-speed load clean
+.PHONY: serve test deps core-test pytest sanitize fuzz fuzz-slice stress openapi bench bench-speed sweep load attack clean
 
 serve: deps
 	$(VENV)/bin/zraster serve --host $(HOST) --port $(PORT)
@@ -78,7 +78,7 @@ bench: deps
 load: deps
 	$(PY) -m bench.load --out $(OUT)
 
-# The hostile requests of issue 29, full size, against a server under prlimit --as: a table.
+# Hostile requests, full size, against a server under prlimit --as: a table; non-zero on a miss.
 attack: deps
 	$(PY) -m bench.attack
 
@@ -86,6 +86,12 @@ bench-speed: deps
 	scripts/install-system-deps.sh speed
 	$(PY) -m pip install -q ".[speed]"
 	$(PY) -m bench.speed --out $(OUT)
+
+# Scenes along one knob at a time (materials, coverage, lights, samples, ...) against llvmpipe.
+sweep: deps
+	scripts/install-system-deps.sh speed
+	$(PY) -m pip install -q ".[speed]"
+	$(PY) -m bench.sweep --out $(OUT)
 
 clean:
 	rm -rf build $(VENV)

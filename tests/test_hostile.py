@@ -290,9 +290,19 @@ def resident_mib(pid: int) -> float:
     return int(open(f"/proc/{pid}/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
+def settled_mib(pid: int, idle: float) -> float:
+    """Resident memory once the server has given back what it will: it does so a second after
+    its last work ends (30 s: a hang guard)."""
+    deadline = time.monotonic() + 30
+    while resident_mib(pid) - idle >= 100 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return resident_mib(pid)
+
+
 def test_memory_is_given_back_after_big_requests():
     # A million colors leave ~150 MiB of small freed blocks in the work thread's arena, which
-    # glibc keeps; past trim_above_bytes over idle they are given back (malloc_trim).
+    # glibc keeps; past trim_above_bytes over idle, once the server is quiet, they are given
+    # back (malloc_trim), with the memory the idle workspaces keep.
     proc, url = start_server("--trim-above-bytes", str(32 << 20), "--max-side", "8192", "--max-convert-rows", "1000000",
                              "--max-convert-bytes", str(64 << 20))
     try:
@@ -302,10 +312,10 @@ def test_memory_is_given_back_after_big_requests():
         colors = json.dumps({"from": "rgb", "to": "hsv", "values": [[0.1234567, 0.7654321, 0.5]] * 1_000_000})
         r = httpx.post(url + "/convert", content=colors, headers={"content-type": "application/json"}, timeout=120)
         assert r.status_code == 200
-        after_convert = resident_mib(proc.pid)
+        after_convert = settled_mib(proc.pid, idle)
         big = {"width": 4000, "height": 4000, "objects": [{"primitive": {"type": "sphere", "segments": 256, "rings": 128}}]}
         assert httpx.post(url + "/render", json=big, params={"format": "exr"}, timeout=120).status_code == 200
-        after_render = resident_mib(proc.pid)
+        after_render = settled_mib(proc.pid, idle)
     finally:
         proc.terminate()
         proc.wait(10)

@@ -2,6 +2,7 @@
 // built into the core's zr_scene. This is the one place where the contract's rules meet a
 // document; HTTP bodies, the CLI and Python (texts, paths and dicts alike) all come here.
 // The text is parsed with simdjson's On-Demand API, straight into the scene's arrays.
+#include "checks.hpp"
 #include "status.hpp"
 #include "workspace.hpp"
 
@@ -393,19 +394,12 @@ const char *dtype_name(int32_t dtype) {
 
 // The first row holding a value that is not finite, or `rows`.
 uint64_t first_nonfinite_row(const double *v, uint64_t rows) {
-    const uint64_t exponent = 0x7ff0000000000000u, one = 0x0010000000000000u;
     constexpr uint64_t kChunk = 4096;
     for (uint64_t begin = 0; begin < rows; begin += kChunk) {
         const uint64_t end = std::min(rows, begin + kChunk);
-        uint64_t carry = 0;  // integer arithmetic without early exit: the loop vectorizes
-        for (uint64_t i = 3 * begin; i < 3 * end; ++i) {
-            uint64_t bits;
-            std::memcpy(&bits, v + i, sizeof bits);
-            carry |= (bits & exponent) + one;  // reaches bit 63 only from an all-ones exponent
-        }
-        if (carry >> 63)
+        if (!finite(v + 3 * begin, 3 * (end - begin)))
             for (uint64_t r = begin; r < end; ++r)
-                if (!std::isfinite(v[3 * r]) || !std::isfinite(v[3 * r + 1]) || !std::isfinite(v[3 * r + 2])) return r;
+                if (!finite(v + 3 * r, 3)) return r;
     }
     return rows;
 }
@@ -644,6 +638,9 @@ Indices Reader::read_indices(od::value v, const Path &p, uint64_t max_rows) {
     return indices_from(data, dtype, rows, p);
 }
 
+// The reading of a row's element, inlined into the row loop (a call per number costs ~40%).
+#define ZR_INLINE_LAMBDA __attribute__((always_inline))
+
 // element(value, row, column) for each of a list of rows of 3 (`what`: numbers or indices).
 template <class Element>
 void Reader::each_of_rows(od::array a, const Path &p, const char *what, Element element) {
@@ -654,7 +651,10 @@ void Reader::each_of_rows(od::array a, const Path &p, const char *what, Element 
         if (t != od::json_type::array) fail(p.at(r), std::string("every row must be 3 ") + what + ", got " + kind_name(t));
         uint64_t c = 0;
         for (auto x : take(row.get_array())) {
-            if (c < 3) element(take(std::move(x)), r, c);
+            if (c < 3) {
+                od::value v = take(std::move(x));
+                element(v, r, c);
+            }
             ++c;
         }
         if (c != 3) fail(p.at(r), std::string("every row must be 3 ") + what + ", got " + std::to_string(c));
@@ -667,7 +667,7 @@ const double *Reader::list_of_vectors(od::array a, const Path &p, uint64_t &rows
     check_cancel();
     rows = take(a.count_elements());
     double *out = own(3 * rows, doc_.vectors);
-    each_of_rows(a, p, "numbers", [&](od::value x, uint64_t r, uint64_t c) {
+    each_of_rows(a, p, "numbers", [&](od::value &x, uint64_t r, uint64_t c) ZR_INLINE_LAMBDA {
         double value;
         if (!x.get_double().get(value)) {  // the usual case
             if (value == 0 && std::signbit(value) && is_integer_literal(trimmed(x.raw_json_token()))) value = 0;
@@ -690,7 +690,7 @@ Indices Reader::list_of_indices(od::array a, const Path &p, uint64_t max_rows) {
     if (t.rows > max_rows) refuse_triangles(p);
     uint32_t *out = own(3 * t.rows, doc_.indices);
     t.data = out;
-    each_of_rows(a, p, "indices", [&](od::value x, uint64_t r, uint64_t c) {
+    each_of_rows(a, p, "indices", [&](od::value &x, uint64_t r, uint64_t c) ZR_INLINE_LAMBDA {
         int64_t i;
         if (!x.get_int64().get(i) && i >= 0 && i <= int64_t(UINT32_MAX)) {
             out[3 * r + c] = uint32_t(i);
@@ -852,9 +852,7 @@ Indices Reader::indices_from(const void *data, int32_t dtype, uint64_t rows, con
 }
 
 void Reader::check_indices(const Indices &t, uint64_t n_positions, const Path &p) const {
-    uint64_t below = ~uint64_t(0);
-    for (uint64_t i = 0; i < 3 * t.rows; ++i) below &= uint64_t(t.data[i]) - n_positions;  // bit 63 stays while < n
-    if (below >> 63) return;
+    if (all_below(t.data, 3 * t.rows, n_positions)) return;
     for (uint64_t r = 0; r < t.rows; ++r) {
         const uint32_t *row = t.data + 3 * r;
         const uint32_t top = std::max({row[0], row[1], row[2]});

@@ -1,5 +1,6 @@
 // zr_render: checks the scene, then runs the stages in the lecture's order:
 // transform, back-face detection and clipping, z-buffer rasterization, shading.
+#include "checks.hpp"
 #include "parallel.hpp"
 #include "pipeline.hpp"
 #include "status.hpp"
@@ -55,25 +56,6 @@ double seconds_since(Clock::time_point &start) {
     double s = std::chrono::duration<double>(now - start).count();
     start = now;
     return s;
-}
-
-// Integer arithmetic without early exit, so that the loops over a mesh compile to SSE2
-// vector instructions (a comparison of doubles or an unsigned max would not).
-bool finite(const double *v, size_t n) {
-    const uint64_t exponent = 0x7ff0000000000000u, one = 0x0010000000000000u;
-    uint64_t carry = 0;
-    for (size_t i = 0; i < n; ++i) {
-        uint64_t bits;
-        std::memcpy(&bits, v + i, sizeof bits);
-        carry |= (bits & exponent) + one;  // reaches bit 63 only from an all-ones exponent: inf, NaN
-    }
-    return !(carry >> 63);
-}
-
-bool all_below(const uint32_t *v, size_t n, uint64_t bound) {
-    uint64_t below = ~uint64_t(0);
-    for (size_t i = 0; i < n; ++i) below &= uint64_t(v[i]) - bound;  // bit 63 stays set while v[i] < bound
-    return below >> 63;
 }
 
 void require(bool ok, const std::string &message) {

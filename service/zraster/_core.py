@@ -105,6 +105,12 @@ def workspace():
                 _idle.append(taken)
 
 
+def release_idle_workspaces() -> None:
+    """Free the memory the idle workspaces keep (a server gone quiet gives it back)."""
+    with _idle_lock:
+        _idle.clear()
+
+
 # Freed while the core is still loaded: at interpreter exit modules are torn down in no
 # set order, and a workspace freed after the library is unloaded would call into nothing.
 atexit.register(_idle.clear)

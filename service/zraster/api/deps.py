@@ -22,6 +22,7 @@ MAX_PARTS = 256
 # parsing or an encoder may not: past the budget by this much, the answer is a 504 anyway
 # and the work's slot is given back only when the work has ended.
 _GRACE_S = 0.5
+_QUIET_S = 1.0  # seconds without new work before memory is given back
 
 
 def settings_of(request: Request) -> Settings:
@@ -190,6 +191,7 @@ class Work:
         self.pool = ThreadPoolExecutor(settings.max_concurrent_renders, thread_name_prefix="zraster-work")
         self.idle_rss = memory.resident_bytes()
         self.running = 0  # a counter the tests read: work on the pool now
+        self.started = 0  # work ever started: tells a quiet spell from a busy one
 
     async def _slot(self) -> None:
         s = self.settings
@@ -212,12 +214,15 @@ class Work:
         expired = asyncio.Event()
         timer = loop.call_later(budget_ms / 1000, lambda: (expired.set(), cancel.set()))
         self.running += 1
-        future = loop.run_in_executor(self.pool, self._call, fn, args)
+        self.started += 1
+        future = loop.run_in_executor(self.pool, fn, *args)
 
         def ended(f):
             self.running -= 1
             timer.cancel()
             self.slots.release()
+            if self.running == 0:
+                loop.call_later(_QUIET_S, self._give_back_if_quiet, self.started)
             if not f.cancelled():
                 f.exception()  # retrieved: one answered 504 already would warn in the log
 
@@ -234,11 +239,11 @@ class Work:
             raise ApiError(499, "client_gone", f"the client closed the connection; {what} was stopped")
         raise ApiError(504, "render_timeout", f"{what} took longer than the budget of {budget_ms} ms and was stopped")
 
-    def _call(self, fn: Callable, args: tuple):
-        try:
-            return fn(*args)
-        finally:
-            memory.give_back_if_over(self.idle_rss, self.settings.trim_above_bytes)
+    def _give_back_if_quiet(self, started: int) -> None:
+        """Memory back to the system once no work has started for _QUIET_S: requests one after
+        another keep their warm memory, and a server left alone returns to its idle size."""
+        if self.running == 0 and self.started == started:
+            self.pool.submit(memory.give_back_if_over, self.idle_rss, self.settings.trim_above_bytes)
 
     def close(self) -> None:
         self.pool.shutdown(wait=True, cancel_futures=True)

@@ -1,5 +1,5 @@
 """The process's memory: glibc's allocator tuned for reuse between requests, and memory given
-back to the system after a request that left much more resident than idle."""
+back to the system when the server is quiet and holds much more than at idle."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import platform
 import threading
 from contextlib import contextmanager
 
-from .. import image
+from .. import _core, image
 
 _PAGE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
 _GLIBC = platform.libc_ver()[0] == "glibc"
@@ -34,7 +34,7 @@ def reuse_freed_memory() -> None:
     each request's body, text and arrays land on fresh pages the kernel must fault in and
     zero: 9400 page faults (~15 ms) for a 19 MB body. With blocks up to 32 MiB served from
     the heap, and up to 256 MiB of freed heap kept, the next request reuses them; what a
-    big request leaves beyond that is given back by give_back_if_over."""
+    big request leaves beyond that is given back by give_back_if_over once the server is quiet."""
     if _GLIBC:
         mallopt = ctypes.CDLL(None).mallopt
         m_trim_threshold, m_mmap_threshold = -1, -3  # malloc.h
@@ -43,15 +43,16 @@ def reuse_freed_memory() -> None:
 
 
 def give_back_if_over(idle: int, above: int) -> bool:
-    """malloc_trim every arena when resident memory is more than `above` bytes over `idle`:
-    the freed heap of a big request (in the work threads' own arenas too) goes back to the
-    system at once, not at the next request's allocations."""
+    """When resident memory is more than `above` bytes over `idle`: the idle workspaces (the
+    core's kept arrays and parser) freed, and malloc_trim of every arena, so the freed heap of
+    big requests (in the work threads' own arenas too) goes back to the system."""
     global trims
     if not _GLIBC or resident_bytes() - idle <= above:
         return False
     with _trim_lock:  # one trim at a time: a second would walk the same arenas for nothing
         if resident_bytes() - idle <= above:
             return False
+        _core.release_idle_workspaces()
         gc.collect()
         ctypes.CDLL(None).malloc_trim(0)
         trims += 1
@@ -61,14 +62,11 @@ def give_back_if_over(idle: int, above: int) -> bool:
 @contextmanager
 def startup_heap_frozen():
     """Leave the objects alive at start-up (modules, the app: never garbage) out of the
-    garbage collections while the app runs.
-
-    A scene of many objects is read into dicts and records by the hundred thousand, and
-    the collector's passes over the older generations scanned the whole start-up heap
-    again each time: POST /render of 10k cubes took 221 ms instead of 187 (medians of four
-    alternating pairs of servers; the 400k spheres' 34 ms are the same). What requests
-    allocate is collected as before. Unfrozen at shutdown, so that the interpreter's exit
-    frees them (nanobind, OpenImageIO's binding, reports what it does not)."""
+    garbage collections while the app runs: a /convert of many colors allocates lists by the
+    hundred thousand, and the collector's passes over the older generations would scan the
+    whole start-up heap again each time. What requests allocate is collected as before.
+    Unfrozen at shutdown, so that the interpreter's exit frees them (nanobind, OpenImageIO's
+    binding, reports what it does not)."""
     image.load_encoder()  # loaded now rather than in the first request, and frozen with the rest
     gc.collect()
     gc.freeze()

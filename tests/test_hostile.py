@@ -59,9 +59,8 @@ def test_a_huge_content_length_with_a_short_body_is_refused_at_once(small_server
     with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
         s.sendall(b"POST /render HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
                   b"Content-Length: 1000000000\r\n\r\n{}")
-        start = time.monotonic()
-        reply = s.recv(4096)
-    assert reply.startswith(b"HTTP/1.1 413") and time.monotonic() - start < 5
+        reply = s.recv(4096)  # before the body: a server that waited for it would time out here
+    assert reply.startswith(b"HTTP/1.1 413")
 
 
 def test_a_client_gone_before_its_body_ended_leaves_no_traceback(tmp_path):
@@ -87,24 +86,25 @@ def test_a_client_gone_before_its_body_ended_leaves_no_traceback(tmp_path):
 def test_a_slow_client_does_not_stall_the_others(small_server):
     port, url = small_server
     body = b'{"width": 16, "height": 16}'
-    done = {}
+    done, begun, others_served = {}, threading.Event(), threading.Event()
 
     def trickle():
         with socket.create_connection(("127.0.0.1", port), timeout=30) as s:
             s.sendall(b"POST /render HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
                       + f"Content-Length: {len(body)}\r\nConnection: close\r\n\r\n".encode())
-            for byte in body:  # one byte every 50 ms
-                s.sendall(bytes([byte]))
-                time.sleep(0.05)
+            s.sendall(body[:5])
+            begun.set()
+            others_served.wait(30)  # the rest only once the others were answered (30 s: a hang guard)
+            s.sendall(body[5:])
             done["slow"] = s.recv(64)
 
     t = threading.Thread(target=trickle)
     t.start()
-    time.sleep(0.2)
-    start = time.monotonic()
-    for _ in range(5):
+    assert begun.wait(30)
+    for _ in range(5):  # served while the slow body is still unfinished
         assert post(url, b'{"width": 8, "height": 8}').status_code == 200
-    assert time.monotonic() - start < 5  # served while the slow body still trickles in
+    assert "slow" not in done
+    others_served.set()
     t.join(30)
     assert done["slow"].startswith(b"HTTP/1.1 200")
 

@@ -15,6 +15,7 @@ from fastapi.testclient import TestClient
 
 import zraster
 from zraster.app import Settings, create_app
+from bench.attack import glb  # the attacks' GLB writer
 from zraster.mesh_files import MAX_GLB_JSON_BYTES, MAX_GLB_NODES, MeshFileError, MeshFileTooLarge, read_mesh_file
 
 SHAPES = {"icosphere": trimesh.creation.icosphere(subdivisions=2), "box": trimesh.creation.box(),
@@ -32,16 +33,6 @@ def three_placed() -> trimesh.Scene:
 def exported(thing, kind: str, **kw) -> bytes:
     data = thing.export(file_type=kind, **kw)
     return data.encode() if isinstance(data, str) else data
-
-
-def glb(header: dict | bytes, binary: bytes = b"") -> bytes:
-    text = header if isinstance(header, bytes) else json.dumps(header).encode()
-    text += b" " * (-len(text) % 4)
-    binary += b"\0" * (-len(binary) % 4)
-    chunks = struct.pack("<II", len(text), 0x4E4F534A) + text
-    if binary:
-        chunks += struct.pack("<II", len(binary), 0x004E4942) + binary
-    return struct.pack("<III", 0x46546C67, 2, 12 + len(chunks)) + chunks
 
 
 def chunks_of(data: bytes) -> tuple[dict, bytes]:

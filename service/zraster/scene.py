@@ -393,7 +393,7 @@ def _read(text, lent: list, limits: Limits | None, files: Mapping | None, cancel
     failure: list = []
     read_file = ffi.callback("zr_file_fn", _file_reader(files, mesh_files, cancel), onerror=_callback_error(failure))
     inp = ffi.new("zr_read_input *")
-    inp.text, inp.length, inp.capacity = source, len(source), _readable(text, source)
+    inp.text, inp.length = source, len(source)  # no room past its end: the core reads a copy
     inp.buffers, inp.n_buffers = buffers, len(lent)
     inp.read_file = read_file
     if limits is not None:
@@ -416,18 +416,6 @@ def _read(text, lent: list, limits: Limits | None, files: Mapping | None, cancel
         _core.check(status, err)
     document = ffi.gc(out[0], lib.zr_document_free)
     return Scene(document, (text, lent, mesh_files))
-
-
-def _readable(text, source) -> int:
-    """The bytes readable from the text's start: past its end too for a memoryview of a
-    bigger buffer, which the core then reads in place (it needs ZR_READ_PADDING more)."""
-    ffi = _core.ffi
-    if isinstance(text, memoryview) and text.obj is not None:
-        whole = ffi.from_buffer(text.obj)
-        offset = int(ffi.cast("uintptr_t", source)) - int(ffi.cast("uintptr_t", whole))
-        if 0 <= offset <= len(whole):
-            return len(whole) - offset
-    return len(source)
 
 
 def _callback_error(failure: list):

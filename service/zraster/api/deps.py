@@ -11,7 +11,7 @@ from contextlib import asynccontextmanager
 from fastapi import Request
 from starlette.requests import ClientDisconnect
 
-from .._core import RenderCancelled, lib
+from .._core import RenderCancelled
 from ..render import Cancel
 from . import memory
 from .errors import ApiError
@@ -69,20 +69,16 @@ class BodyMemory:
             self.held -= taken
 
 
-async def _read_body(request: Request, cap: int, length: int | None, hold: Callable[[int], None],
-                     padded: bool = False) -> bytes | memoryview:
+async def _read_body(request: Request, cap: int, length: int | None, hold: Callable[[int], None]) -> bytes:
     """The whole body as bytes, once, within cap bytes, the body timeout (408) and the memory
-    of all bodies (hold: 503). padded, with a Content-Length: a view of a buffer with the
-    room past its end that the core's reader needs to read it in place (ZR_READ_PADDING)."""
+    of all bodies (hold: 503)."""
     timeout_ms = settings_of(request).body_timeout_ms
     held = length or 0
     hold(held)  # a declared length is held from the start
     chunks, size = [], 0
-    buffer = bytearray(length + lib.ZR_READ_PADDING) if padded and length is not None else None
     try:
         async with asyncio.timeout(timeout_ms / 1000):
             async for chunk in request.stream():
-                at = size
                 size += len(chunk)
                 if size > cap:
                     raise ApiError(413, "too_large", f"the body exceeds the limit of {cap} bytes")
@@ -91,18 +87,13 @@ async def _read_body(request: Request, cap: int, length: int | None, hold: Calla
                 if size > held:
                     hold(size - held)
                     held = size
-                if buffer is None:
-                    chunks.append(chunk)
-                else:
-                    buffer[at:size] = chunk
+                chunks.append(chunk)
     except TimeoutError:
         raise ApiError(408, "body_timeout", f"the body did not arrive within {timeout_ms} ms") from None
     except ClientDisconnect:  # a 499, and no traceback in the log
         raise ApiError(499, "client_gone", "the client closed the connection before the body ended") from None
     if length is not None and size != length:
         raise ApiError(422, "invalid_request", f"body: {size} bytes, fewer than its Content-Length of {length}")
-    if buffer is not None:
-        return memoryview(buffer)[:length]
     return b"".join(chunks)
 
 
@@ -134,7 +125,7 @@ async def scene_body(request: Request):
         _require_json(request)
     length = _declared_length(request, cap, required=multipart)
     async with request.app.state.bodies.holding() as hold:
-        body = await _read_body(request, cap, length, hold, padded=not multipart)
+        body = await _read_body(request, cap, length, hold)
         if not multipart:
             yield body, {}
             return

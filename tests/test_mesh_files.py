@@ -76,9 +76,16 @@ def test_the_service_never_reads_a_server_side_path(tmp_path):
         assert r.json()["field"] == "objects[0].mesh.file" and "no mesh file" in r.json()["message"]
 
 
+def test_python_says_how_to_give_a_mesh_file():
+    with pytest.raises(zraster.SceneError) as e:
+        zraster.load(scene_with({"file": "ball.obj"}))
+    assert e.value.field == "objects[0].mesh.file"
+    assert str(e.value).endswith("no mesh file 'ball.obj' was given (pass it as files={'ball.obj': its bytes or path})")
+
+
 @pytest.mark.parametrize("files,message", [
     ({"ball.obj": b"this is not an obj file\x00\xff"}, "cannot read 'ball.obj' as obj"),
-    ({}, "no mesh file 'ball.obj' was given"),
+    ({}, "no mesh file 'ball.obj' was given (send it as a multipart/form-data part named 'ball.obj')"),
 ])
 def test_bad_or_missing_parts_are_422_naming_the_part(files, message):
     with TestClient(create_app()) as client:

@@ -40,13 +40,20 @@ def _server_timing(parse: float, stats, encode_s: float) -> str:
     return ", ".join(f"{name};dur={seconds * 1e3:.3f}" for name, seconds in parts)
 
 
+class _Parts(dict):
+    """A multipart request's mesh files by part name; a missing one says how to send it."""
+
+    def __missing__(self, name: str):
+        raise KeyError(f"send it as a multipart/form-data part named {name!r}")
+
+
 def render_scene(body: bytes, files: dict, settings: Settings, cancel: Cancel, format: str, compression: int,
                  aov: str) -> tuple[bytes, dict]:
     """Read and render the scene, and encode the image: on a work thread, under the budget."""
     threads = min(settings.render_threads, 256)
     start = time.perf_counter()
     try:
-        scene = load(body, settings.limits(), files=files, cancel=cancel)
+        scene = load(body, settings.limits(), files=_Parts(files), cancel=cancel)
     except SceneError:
         raise
     except ValueError as e:  # load's input errors are ValueErrors (e.g. an integer past Python's digit limit)

@@ -5,7 +5,7 @@ positions) and decodes embedded images. So each file's declared counts are check
 against the limits and against its own length before trimesh sees it, and a GLB is handed
 over stripped to its geometry: no images, textures, materials, animations, skins or
 extensions, and every accessor no mesh uses emptied. What trimesh then reads is as it is
-stored (process=False, force="mesh"), as it was before these checks.
+stored (process=False, force="mesh"): no merging, no reordering.
 """
 
 from __future__ import annotations

@@ -259,6 +259,8 @@ namespace {
 constexpr int kLanes = kLightBatch;  // points lit together: the lighting loops run across them
 constexpr int kLaneVector = 4;       // doubles in an AVX2 vector; kLanes is a multiple of it
 static_assert(kLanes % kLaneVector == 0, "whole vectors of lanes");
+// Samples of a run of one triangle gathered together: an AVX2 vector of doubles.
+constexpr int kRunBlock = 4;
 
 // Points to light (Phong samples, Gouraud vertices, flat faces), each with its material,
 // as structure of arrays so that the lighting loops compile to vector instructions; lane i
@@ -485,7 +487,7 @@ void LightQueue::flush() {
 namespace {
 
 // The world position and the normal of triangle t at sample (k, r), into lane s.n.
-void gather_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, Lanes &s) {
+ZR_INLINE void gather_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, Lanes &s) {
     const Triangle &tri = f.triangles[t];
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
     const VertexRest *rest[3] = {&f.rest[tri.v[0]], &f.rest[tri.v[1]], &f.rest[tri.v[2]]};
@@ -503,6 +505,66 @@ void gather_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, Lanes &s) {
     s.nx[i] = N.x, s.ny[i] = N.y, s.nz[i] = N.z;
 }
 
+// Samples k0 .. k0 + count - 1 of row r, which triangle t owns, count a multiple of
+// kRunBlock, into lanes s.n on: gather_sample's operations in the same order per lane,
+// across a block of lanes at a time (one sample at a time, each waits on its division: most
+// of a large triangle's shading).
+ZR_INLINE void gather_run(const Frame &f, uint32_t t, int64_t k0, int count, int64_t r, Lanes &s) {
+    const Triangle &tri = f.triangles[t];
+    const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
+    const VertexRest *rest[3] = {&f.rest[tri.v[0]], &f.rest[tri.v[1]], &f.rest[tri.v[2]]};
+    const zr_material &m = f.scene.objects[tri.object].material;
+    if (s.n > 0 && &m != s.material[s.n - 1]) s.one_material = s.one_material && same_material(m, *s.material[0]);
+    // Sample centres in eighths of a pixel as in sample_weights: (2k + 1) 2^e / 8, here
+    // (2 k0 + 1 + 2j) 2^e / 8, the same value (whole numbers and powers of two: exact).
+    const int to_eighths = 2 - f.n_shift;
+    const double scale = double(1 << to_eighths) * 0.125, first = double(2 * k0 + 1);
+    const double py = double((2 * r + 1) << to_eighths) * 0.125;
+    const Vertex *a[3] = {v[1], v[2], v[0]}, *b[3] = {v[2], v[0], v[1]};
+    double rise[3], run[3], ax[3];  // edge i at x: rise[i] - run[i] (x - ax[i])
+    for (int i = 0; i < 3; ++i)
+        rise[i] = (b[i]->x - a[i]->x) * (py - a[i]->y), run[i] = b[i]->y - a[i]->y, ax[i] = a[i]->x;
+    const double iw[3] = {rest[0]->inv_w, rest[1]->inv_w, rest[2]->inv_w};
+    const dvec3 W[3] = {rest[0]->world, rest[1]->world, rest[2]->world};
+    const dvec3 N[3] = {rest[0]->normal, rest[1]->normal, rest[2]->normal};
+    const bool back = tri.back;  // flipped: exact, as normalizing commutes with the sign
+    for (int j0 = 0; j0 < count; j0 += kRunBlock) {
+        double w[3][kRunBlock], inverse[kRunBlock];
+        bool inside = true;
+        for (int q = 0; q < kRunBlock; ++q) {
+            const double px = (first + 2.0 * double(j0 + q)) * scale;
+            double sum = 0;
+            for (int i = 0; i < 3; ++i) {
+                w[i][q] = (rise[i] - run[i] * (px - ax[i])) * iw[i];
+                sum += w[i][q];
+            }
+            inverse[q] = 1.0 / sum;
+            for (int i = 0; i < 3; ++i) w[i][q] *= inverse[q];
+            inside &= (w[0][q] >= 0) & (w[1][q] >= 0) & (w[2][q] >= 0) & (inverse[q] != 0);
+        }
+        for (int q = 0; !inside && q < kRunBlock; ++q) {  // rare
+            if ((w[0][q] >= 0) & (w[1][q] >= 0) & (w[2][q] >= 0) & (inverse[q] != 0)) continue;
+            double wq[3] = {w[0][q], w[1][q], w[2][q]};
+            outside_weights(f, v, rest, k0 + j0 + q, r, wq);
+            for (int i = 0; i < 3; ++i) w[i][q] = wq[i];
+        }
+        const int at = s.n + j0;
+        for (int q = 0; q < kRunBlock; ++q) {
+            const int i = at + q;
+            s.px[i] = w[0][q] * W[0].x + w[1][q] * W[1].x + w[2][q] * W[2].x;
+            s.py[i] = w[0][q] * W[0].y + w[1][q] * W[1].y + w[2][q] * W[2].y;
+            s.pz[i] = w[0][q] * W[0].z + w[1][q] * W[1].z + w[2][q] * W[2].z;
+            const double nx = w[0][q] * N[0].x + w[1][q] * N[1].x + w[2][q] * N[2].x;
+            const double ny = w[0][q] * N[0].y + w[1][q] * N[1].y + w[2][q] * N[2].y;
+            const double nz = w[0][q] * N[0].z + w[1][q] * N[1].z + w[2][q] * N[2].z;
+            s.nx[i] = back ? -nx : nx, s.ny[i] = back ? -ny : ny, s.nz[i] = back ? -nz : nz;
+            s.k[i] = int32_t(k0 + j0 + q);
+            s.material[i] = &m;
+        }
+    }
+    s.n += count;
+}
+
 void flush_lanes(const Frame &f, Lanes &s, dvec3 *row, LightingCount &count) {
     if (s.n == 0) return;
     light_lanes(f, s, count);
@@ -514,33 +576,65 @@ void flush_lanes(const Frame &f, Lanes &s, dvec3 *row, LightingCount &count) {
 // One row of samples into `row`: its shading where a triangle is, else the background
 // (left unwritten with one sample per pixel: store_row writes its code itself); Phong
 // samples are lit in lanes, whatever their objects' materials (a lane holds its own: one
-// material at a time, 100 materials on 10k tiles broke the lanes into runs of ~10).
-void shade_row(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 *row) {
+// material at a time, 100 materials on 10k tiles broke the lanes into runs of ~10), and
+// gathered a run of one triangle's samples at a time.
+ZR_INLINE void shade_row_body(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 *row) {
     const bool lanes = f.scene.shading == ZR_SHADE_PHONG && !f.scene.debug_faces;
     Lanes s;
-    for (int64_t k = 0; k < f.sw; ++k) {
-        uint32_t t = owner[k];
+    for (int64_t k = 0; k < f.sw;) {
+        const uint32_t t = owner[k];
+        int64_t end = k + 1;
+        while (end < f.sw && owner[end] == t) ++end;
         if (t == kNoTriangle) {  // a run of background at once (per sample, the look-ahead cost a 400k frame ~4%)
-            int64_t end = k + 1;
-            while (end < f.sw && owner[end] == kNoTriangle) ++end;
             if (f.n > 1) std::fill(row + k, row + end, f.background);
             for (int64_t j = end; j < std::min<int64_t>(f.sw, end + int64_t(kAheadCorners)); ++j)  // what it skipped
                 if (owner[j] != kNoTriangle) prefetch_corners(f, f.triangles[owner[j]].v, 0, true);
-            k = end - 1;
+            k = end;
             continue;
         }
-        const int64_t ahead_t = k + int64_t(kAhead), ahead_v = k + int64_t(kAheadCorners);
+        const int64_t ahead_t = end - 1 + int64_t(kAhead), ahead_v = end - 1 + int64_t(kAheadCorners);
         if (ahead_t < f.sw && owner[ahead_t] != kNoTriangle) __builtin_prefetch(&f.triangles[owner[ahead_t]]);
         if (ahead_v < f.sw && owner[ahead_v] != kNoTriangle) prefetch_corners(f, f.triangles[owner[ahead_v]].v, 0, true);
-        b.samples_shaded++;
+        b.samples_shaded += uint64_t(end - k);
         if (!lanes) {
-            row[k] = shade_sample(f, t, k, r, b.lighting);
+            for (; k < end; ++k) row[k] = shade_sample(f, t, k, r, b.lighting);
             continue;
         }
-        if (s.n == kLanes) flush_lanes(f, s, row, b.lighting);
-        gather_sample(f, t, k, r, s);
+        while (k < end) {  // whole blocks together, what is left of the run one by one
+            if (s.n == kLanes) flush_lanes(f, s, row, b.lighting);
+            const int room = int(std::min<int64_t>(end - k, kLanes - s.n)), blocks = room / kRunBlock * kRunBlock;
+            if (blocks > 0) {
+                gather_run(f, t, k, blocks, r, s);
+                k += blocks;
+            } else {
+                gather_sample(f, t, k++, r, s);
+            }
+        }
     }
     flush_lanes(f, s, row, b.lighting);
+}
+
+// One copy per instruction set, as light_lanes; the same bits from each.
+void shade_row_baseline(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 *row) {
+    shade_row_body(f, b, r, owner, row);
+}
+#if defined(__x86_64__)
+__attribute__((target("avx2"))) void shade_row_avx2(const Frame &f, Band &b, int64_t r, const uint32_t *owner,
+                                                     dvec3 *row) {
+    shade_row_body(f, b, r, owner, row);
+}
+__attribute__((target("avx512f"))) void shade_row_avx512(const Frame &f, Band &b, int64_t r, const uint32_t *owner,
+                                                         dvec3 *row) {
+    shade_row_body(f, b, r, owner, row);
+}
+#endif
+
+void shade_row(const Frame &f, Band &b, int64_t r, const uint32_t *owner, dvec3 *row) {
+#if defined(__x86_64__)
+    if (f.simd == ZR_SIMD_AVX512) return shade_row_avx512(f, b, r, owner, row);
+    if (f.simd == ZR_SIMD_AVX2) return shade_row_avx2(f, b, r, owner, row);
+#endif
+    shade_row_baseline(f, b, r, owner, row);
 }
 
 // `count` copies of the three channels `pixel` from `out` on: the first pixel, then the run

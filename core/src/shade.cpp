@@ -259,8 +259,12 @@ namespace {
 constexpr int kLanes = kLightBatch;  // points lit together: the lighting loops run across them
 constexpr int kLaneVector = 4;       // doubles in an AVX2 vector; kLanes is a multiple of it
 static_assert(kLanes % kLaneVector == 0, "whole vectors of lanes");
-// Samples of a run of one triangle gathered together: an AVX2 vector of doubles.
+// Samples of a run of one triangle gathered together: an AVX2 vector of doubles, in GCC's
+// vector types, whose operations are IEEE's per lane (a run of 3 costs what a sample did).
 constexpr int kRunBlock = 4;
+typedef double Doubles __attribute__((vector_size(kRunBlock * sizeof(double))));
+typedef int64_t Longs __attribute__((vector_size(kRunBlock * sizeof(int64_t))));
+ZR_INLINE void store_lanes(double *to, Doubles x) { std::memcpy(to, &x, sizeof x); }
 
 // Points to light (Phong samples, Gouraud vertices, flat faces), each with its material,
 // as structure of arrays so that the lighting loops compile to vector instructions; lane i
@@ -269,10 +273,10 @@ struct Lanes {
     int n = 0;
     bool unit_normals = false;  // normalized already: normalizing again could move a bit
     bool one_material = true;  // every lane's material equals lane 0's (same_material)
-    int32_t k[kLanes];  // the sample's column
-    const zr_material *material[kLanes];
-    double px[kLanes], py[kLanes], pz[kLanes];  // world position
-    double nx[kLanes], ny[kLanes], nz[kLanes];  // interpolated normal, flipped on a back face
+    int32_t k[kLanes + kRunBlock - 1];  // the sample's column
+    const zr_material *material[kLanes + kRunBlock - 1];
+    double px[kLanes + kRunBlock - 1], py[kLanes + kRunBlock - 1], pz[kLanes + kRunBlock - 1];  // world position
+    double nx[kLanes + kRunBlock - 1], ny[kLanes + kRunBlock - 1], nz[kLanes + kRunBlock - 1];  // normal
     double r[kLanes], g[kLanes], b[kLanes];
 };
 
@@ -486,29 +490,11 @@ void LightQueue::flush() {
 
 namespace {
 
-// The world position and the normal of triangle t at sample (k, r), into lane s.n.
-ZR_INLINE void gather_sample(const Frame &f, uint32_t t, int64_t k, int64_t r, Lanes &s) {
-    const Triangle &tri = f.triangles[t];
-    const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
-    const VertexRest *rest[3] = {&f.rest[tri.v[0]], &f.rest[tri.v[1]], &f.rest[tri.v[2]]};
-    double w[3];
-    sample_weights(f, v, rest, k, r, w);
-    dvec3 P = w[0] * rest[0]->world + w[1] * rest[1]->world + w[2] * rest[2]->world;
-    dvec3 N = w[0] * rest[0]->normal + w[1] * rest[1]->normal + w[2] * rest[2]->normal;
-    if (tri.back) N = -N;  // exact: normalizing commutes with the sign
-    const int i = s.n++;
-    const zr_material &m = f.scene.objects[tri.object].material;
-    if (i > 0 && &m != s.material[i - 1]) s.one_material = s.one_material && same_material(m, *s.material[0]);
-    s.k[i] = int32_t(k);
-    s.material[i] = &m;
-    s.px[i] = P.x, s.py[i] = P.y, s.pz[i] = P.z;
-    s.nx[i] = N.x, s.ny[i] = N.y, s.nz[i] = N.z;
-}
-
-// Samples k0 .. k0 + count - 1 of row r, which triangle t owns, count a multiple of
-// kRunBlock, into lanes s.n on: gather_sample's operations in the same order per lane,
-// across a block of lanes at a time (one sample at a time, each waits on its division: most
-// of a large triangle's shading).
+// Samples k0 .. k0 + count - 1 of row r, which triangle t owns, into lanes s.n on: their
+// world positions and normals by sample_weights and shade_sample's interpolation, the same
+// operations in the same order per lane, a block of lanes at a time (one sample at a time,
+// each waited on its division: most of a large triangle's shading). The lanes of the last
+// block past the run are computed too, into the room after kLanes, and then overwritten.
 ZR_INLINE void gather_run(const Frame &f, uint32_t t, int64_t k0, int count, int64_t r, Lanes &s) {
     const Triangle &tri = f.triangles[t];
     const Vertex *v[3] = {&f.vertices[tri.v[0]], &f.vertices[tri.v[1]], &f.vertices[tri.v[2]]};
@@ -528,39 +514,33 @@ ZR_INLINE void gather_run(const Frame &f, uint32_t t, int64_t k0, int count, int
     const dvec3 W[3] = {rest[0]->world, rest[1]->world, rest[2]->world};
     const dvec3 N[3] = {rest[0]->normal, rest[1]->normal, rest[2]->normal};
     const bool back = tri.back;  // flipped: exact, as normalizing commutes with the sign
+    const Doubles two_q = {0, 2, 4, 6};  // 2 q in lane q
     for (int j0 = 0; j0 < count; j0 += kRunBlock) {
-        double w[3][kRunBlock], inverse[kRunBlock];
-        bool inside = true;
-        for (int q = 0; q < kRunBlock; ++q) {
-            const double px = (first + 2.0 * double(j0 + q)) * scale;
-            double sum = 0;
-            for (int i = 0; i < 3; ++i) {
-                w[i][q] = (rise[i] - run[i] * (px - ax[i])) * iw[i];
-                sum += w[i][q];
-            }
-            inverse[q] = 1.0 / sum;
-            for (int i = 0; i < 3; ++i) w[i][q] *= inverse[q];
-            inside &= (w[0][q] >= 0) & (w[1][q] >= 0) & (w[2][q] >= 0) & (inverse[q] != 0);
+        const Doubles px = (first + 2.0 * double(j0) + two_q) * scale;
+        Doubles w[3], sum = {};
+        for (int i = 0; i < 3; ++i) {
+            w[i] = (rise[i] - run[i] * (px - ax[i])) * iw[i];
+            sum += w[i];
         }
-        for (int q = 0; !inside && q < kRunBlock; ++q) {  // rare
-            if ((w[0][q] >= 0) & (w[1][q] >= 0) & (w[2][q] >= 0) & (inverse[q] != 0)) continue;
+        const Doubles inverse = 1.0 / sum;
+        for (int i = 0; i < 3; ++i) w[i] *= inverse;
+        const Longs inside = (w[0] >= 0) & (w[1] >= 0) & (w[2] >= 0) & (inverse != 0);
+        for (int q = 0; q < std::min(kRunBlock, count - j0); ++q) {
+            if (inside[q]) continue;  // rare
             double wq[3] = {w[0][q], w[1][q], w[2][q]};
             outside_weights(f, v, rest, k0 + j0 + q, r, wq);
             for (int i = 0; i < 3; ++i) w[i][q] = wq[i];
         }
         const int at = s.n + j0;
-        for (int q = 0; q < kRunBlock; ++q) {
-            const int i = at + q;
-            s.px[i] = w[0][q] * W[0].x + w[1][q] * W[1].x + w[2][q] * W[2].x;
-            s.py[i] = w[0][q] * W[0].y + w[1][q] * W[1].y + w[2][q] * W[2].y;
-            s.pz[i] = w[0][q] * W[0].z + w[1][q] * W[1].z + w[2][q] * W[2].z;
-            const double nx = w[0][q] * N[0].x + w[1][q] * N[1].x + w[2][q] * N[2].x;
-            const double ny = w[0][q] * N[0].y + w[1][q] * N[1].y + w[2][q] * N[2].y;
-            const double nz = w[0][q] * N[0].z + w[1][q] * N[1].z + w[2][q] * N[2].z;
-            s.nx[i] = back ? -nx : nx, s.ny[i] = back ? -ny : ny, s.nz[i] = back ? -nz : nz;
-            s.k[i] = int32_t(k0 + j0 + q);
-            s.material[i] = &m;
-        }
+        store_lanes(s.px + at, w[0] * W[0].x + w[1] * W[1].x + w[2] * W[2].x);
+        store_lanes(s.py + at, w[0] * W[0].y + w[1] * W[1].y + w[2] * W[2].y);
+        store_lanes(s.pz + at, w[0] * W[0].z + w[1] * W[1].z + w[2] * W[2].z);
+        Doubles nx = w[0] * N[0].x + w[1] * N[1].x + w[2] * N[2].x;
+        Doubles ny = w[0] * N[0].y + w[1] * N[1].y + w[2] * N[2].y;
+        Doubles nz = w[0] * N[0].z + w[1] * N[1].z + w[2] * N[2].z;
+        if (back) nx = -nx, ny = -ny, nz = -nz;
+        store_lanes(s.nx + at, nx), store_lanes(s.ny + at, ny), store_lanes(s.nz + at, nz);
+        for (int q = 0; q < kRunBlock; ++q) s.k[at + q] = int32_t(k0 + j0 + q), s.material[at + q] = &m;
     }
     s.n += count;
 }
@@ -600,15 +580,11 @@ ZR_INLINE void shade_row_body(const Frame &f, Band &b, int64_t r, const uint32_t
             for (; k < end; ++k) row[k] = shade_sample(f, t, k, r, b.lighting);
             continue;
         }
-        while (k < end) {  // whole blocks together, what is left of the run one by one
+        while (k < end) {
             if (s.n == kLanes) flush_lanes(f, s, row, b.lighting);
-            const int room = int(std::min<int64_t>(end - k, kLanes - s.n)), blocks = room / kRunBlock * kRunBlock;
-            if (blocks > 0) {
-                gather_run(f, t, k, blocks, r, s);
-                k += blocks;
-            } else {
-                gather_sample(f, t, k++, r, s);
-            }
+            const int count = int(std::min<int64_t>(end - k, kLanes - s.n));
+            gather_run(f, t, k, count, r, s);
+            k += count;
         }
     }
     flush_lanes(f, s, row, b.lighting);

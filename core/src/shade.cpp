@@ -310,27 +310,32 @@ ZR_INLINE void power_lanes(int n, double *x, double ns) {
     for (int i = 0; i < n; ++i) x[i] = specular_power(x[i], ns);
 }
 
+// Each lane's material, as illuminate() uses it.
+struct LaneMaterials {
+    bool one_ns = true;  // every lane's shininess is lane 0's: one exponent for all
+    bool any_specular = false;
+    double kdC[3][kLanes], ambient[3][kLanes], ks[kLanes], ns[kLanes];
+    // For power_lanes_each, once for all the lights: whether every lane's shininess is a
+    // whole number to at most 4096, then each as an exponent, their bits and x^ns at x = 0.
+    bool whole_ns = true;
+    unsigned e[kLanes], e_bits = 0;
+    double at_zero[kLanes];
+};
+
 // x^ns per lane, each with its own ns: as power_lanes, the whole exponents' squarings run to
 // the largest one, a lane multiplying by 1 (exact) where its exponent has no such bit.
-ZR_INLINE void power_lanes_each(int n, double *x, const double *ns) {
-    double result[kLanes], base[kLanes], at_zero[kLanes];
-    unsigned e[kLanes], largest = 0;
-    bool whole = true;
-    for (int i = 0; i < n; ++i) {
-        whole = whole && ns[i] <= 4096 && ns[i] == std::floor(ns[i]);
-        e[i] = whole ? unsigned(ns[i]) : 0;
-        largest |= e[i];
-        result[i] = 1, base[i] = x[i], at_zero[i] = ns[i] == 0 ? 1.0 : 0.0;
-    }
-    if (!whole) {
-        for (int i = 0; i < n; ++i) x[i] = specular_power(x[i], ns[i]);
+ZR_INLINE void power_lanes_each(int n, double *x, const LaneMaterials &m) {
+    if (!m.whole_ns) {
+        for (int i = 0; i < n; ++i) x[i] = specular_power(x[i], m.ns[i]);
         return;
     }
-    for (unsigned bit = 1; bit <= largest; bit <<= 1) {
-        for (int i = 0; i < n; ++i) result[i] *= (e[i] & bit) ? base[i] : 1.0;
+    double result[kLanes], base[kLanes];
+    for (int i = 0; i < n; ++i) result[i] = 1, base[i] = x[i];
+    for (unsigned bit = 1; bit <= m.e_bits; bit <<= 1) {
+        for (int i = 0; i < n; ++i) result[i] *= (m.e[i] & bit) ? base[i] : 1.0;
         for (int i = 0; i < n; ++i) base[i] *= base[i];
     }
-    for (int i = 0; i < n; ++i) x[i] = x[i] > 0 ? result[i] : at_zero[i];
+    for (int i = 0; i < n; ++i) x[i] = x[i] > 0 ? result[i] : m.at_zero[i];
 }
 
 // Fills the lanes from s.n up to a whole vector with copies of lane 0 and returns that
@@ -346,13 +351,6 @@ ZR_INLINE int pad_lanes(Lanes &s) {
     return width;
 }
 
-// Each lane's material, as illuminate() uses it.
-struct LaneMaterials {
-    bool one_ns = true;  // every lane's shininess is lane 0's: one exponent for all
-    bool any_specular = false;
-    double kdC[3][kLanes], ambient[3][kLanes], ks[kLanes], ns[kLanes];
-};
-
 // One material (kOne): lane 0's values stand for every lane's.
 template <bool kOne>
 ZR_INLINE void gather_materials(const Frame &f, const Lanes &s, int n, LaneMaterials &m) {
@@ -366,6 +364,13 @@ ZR_INLINE void gather_materials(const Frame &f, const Lanes &s, int n, LaneMater
         m.ambient[1][i] = mi.ka * f.ambient.g * C[1];
         m.ambient[2][i] = mi.ka * f.ambient.b * C[2];
         m.ks[i] = mi.ks, m.ns[i] = mi.ns;
+    }
+    if (kOne) return;
+    for (int i = 0; i < n; ++i) {
+        m.whole_ns = m.whole_ns && m.ns[i] <= 4096 && m.ns[i] == std::floor(m.ns[i]);
+        m.e[i] = m.whole_ns ? unsigned(m.ns[i]) : 0;
+        m.e_bits |= m.e[i];
+        m.at_zero[i] = m.ns[i] == 0 ? 1.0 : 0.0;
     }
 }
 
@@ -424,7 +429,7 @@ ZR_INLINE void light_lanes_body(const Frame &f, Lanes &s, LightingCount &count) 
             }
         }
         if (kOne || m.one_ns) power_lanes(n, x, m.ns[0]);
-        else power_lanes_each(n, x, m.ns);
+        else power_lanes_each(n, x, m);
         uint64_t lit_lanes = 0;
         for (int i = 0; i < filled; ++i) lit_lanes += (ndl[i] > 0) & (m.ks[at * i] > 0);
         for (int i = 0; i < n; ++i) {

@@ -211,8 +211,44 @@ def measure_point(doc: dict, samples: int, reps: int) -> dict:
         g.append(time.perf_counter() - t)
     gl.ctx.release()
     pairs = [a / b for a, b in zip(z, g)]
-    return {"triangles": loaded.triangle_count, "zraster": statistics.median(z), "llvmpipe": statistics.median(g),
-            "pair_low": min(pairs), "pair_high": max(pairs)}
+    out = {"triangles": loaded.triangle_count, "zraster": statistics.median(z), "llvmpipe": statistics.median(g),
+           "pair_low": min(pairs), "pair_high": max(pairs)}
+    if loaded.triangle_count >= SCALING_TRIANGLES:
+        one, all_cores = alternate(reps, lambda: zraster.render(loaded, threads=1), lambda: zraster.render(loaded))
+        out["speedup"] = statistics.median(one) / statistics.median(all_cores)
+    return out
+
+
+# Points of this many triangles or more also get the speed-up from one thread to all cores.
+SCALING_TRIANGLES = 100_000
+
+
+def alternate(reps: int, *calls) -> list[list[float]]:
+    """Each call's times over reps alternating rounds, after one unmeasured round."""
+    for call in calls:
+        call()
+    times = [[] for _ in calls]
+    for _ in range(reps):
+        for call, mine in zip(calls, times):
+            t = time.perf_counter()
+            call()
+            mine.append(time.perf_counter() - t)
+    return times
+
+
+def light_cost(width: int, height: int, reps: int) -> dict:
+    """What a sample costs per point light, on one thread: the base scene with 8 point lights
+    against it with 1, per sample shaded and added light; beside it, what the square roots and
+    divisions of that lighting need alone (normalizing L and H: two of each per sample and
+    light), timed as numpy's vector loops over arrays in cache."""
+    one, eight = (zraster.load(scene(replace(BASE, lights=n), width, height)) for n in (1, 8))
+    samples = zraster.render_result(one).stats.samples_shaded
+    t1, t8 = alternate(reps, lambda: zraster.render(one, threads=1), lambda: zraster.render(eight, threads=1))
+    x = np.random.default_rng(5).uniform(0.5, 2.0, 1 << 14)
+    out = np.empty_like(x)
+    sqrt_t, div_t = alternate(max(reps, 50), lambda: np.sqrt(x, out=out), lambda: np.divide(1.0, x, out=out))
+    need = 2 * (min(sqrt_t) + min(div_t)) / x.size
+    return {"per_sample_light": (statistics.median(t8) - statistics.median(t1)) / (7 * samples), "needed": need}
 
 
 def measure(quick: bool, reps: int) -> list[dict]:
@@ -228,17 +264,19 @@ def measure(quick: bool, reps: int) -> list[dict]:
                 row["cold"] = cz / cg
             rows.append(row)
             print(f"  {knob}: {label}: {row['zraster'] / row['llvmpipe']:.2f}", file=sys.stderr, flush=True)
-    return rows
+    return rows, light_cost(width, height, reps)
 
 
-def report(rows: list[dict]) -> str:
-    lines = ["| knob | point | triangles | zraster ms | llvmpipe ms | ratio | pairs' ratios | cold ratio |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+def report(rows: list[dict], light: dict) -> str:
+    lines = ["| knob | point | triangles | zraster ms | llvmpipe ms | ratio | pairs' ratios | cold ratio "
+             "| 1 thread / all |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         cold = f"{r['cold']:.2f}" if "cold" in r else ""
+        speedup = f"{r['speedup']:.2f}" if "speedup" in r else ""
         lines.append(f"| {r['knob']} | {r['point']} | {r['triangles']:,} | {r['zraster'] * 1e3:.1f} | "
                      f"{r['llvmpipe'] * 1e3:.1f} | {r['zraster'] / r['llvmpipe']:.2f} | "
-                     f"{r['pair_low']:.2f}-{r['pair_high']:.2f} | {cold} |")
+                     f"{r['pair_low']:.2f}-{r['pair_high']:.2f} | {cold} | {speedup} |")
     lines += ["", "| knob | worst ratio | at | median ratio |", "| --- | ---: | --- | ---: |"]
     for knob in dict.fromkeys(r["knob"] for r in rows):
         mine = [r for r in rows if r["knob"] == knob]
@@ -246,7 +284,10 @@ def report(rows: list[dict]) -> str:
         lines.append(f"| {knob} | {worst['zraster'] / worst['llvmpipe']:.2f} | {worst['point']} | "
                      f"{statistics.median(r['zraster'] / r['llvmpipe'] for r in mine):.2f} |")
     spread = statistics.median((r["pair_high"] - r["pair_low"]) / (r["zraster"] / r["llvmpipe"]) for r in rows)
-    lines += ["", f"Noise: the median point's pairs' ratios spread over {spread:.0%} of its ratio."]
+    lines += ["", f"Noise: the median point's pairs' ratios spread over {spread:.0%} of its ratio.",
+              "", f"Lighting, one thread: {light['per_sample_light'] * 1e9:.2f} ns per sample and point light (the "
+              f"base with 8 point lights against 1), where its two square roots and two divisions alone need "
+              f"{light['needed'] * 1e9:.2f} ns: {light['per_sample_light'] / light['needed']:.2f} times that."]
     return "\n".join(lines)
 
 
@@ -260,7 +301,9 @@ def section(text: str, command: str, quick: bool) -> str:
             "area light is 2 x 2 points); with 4 or 16 samples llvmpipe draws at 2 or 4 times the width and "
             "height (every sample shaded, as zraster does; its box filter is not timed). The ratio is zraster's "
             "warm frame over llvmpipe's, medians of the alternating runs; 'pairs' ratios' is the range of the "
-            "runs' own ratios; a cold ratio is bench.speed's cold first frame (fresh processes, medians of 5).\n\n"
+            "runs' own ratios; a cold ratio is bench.speed's cold first frame (fresh processes, medians of 5); "
+            f"'1 thread / all' is a frame on one thread over one on every core, for the points of "
+            f"{SCALING_TRIANGLES:,} triangles or more.\n\n"
             f"{text}\n")
 
 
@@ -298,7 +341,7 @@ def main(argv: list[str]) -> int:
             print(digest, name)
         return 0
     reps = args.reps or (3 if args.quick else 7)
-    text = report(measure(args.quick, reps))
+    text = report(*measure(args.quick, reps))
     print(text)
     command = "python -m bench.sweep" + (" --quick" if args.quick else "") + f" --reps {reps} --out {args.out}"
     write_section(args.out / "performance.md", section(text, command, args.quick))

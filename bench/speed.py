@@ -440,6 +440,15 @@ def post_medians(port: int, client, url: str, body: bytes, query: str, reps: int
     return statistics.median(times[post]), statistics.median(times[post_httpx])
 
 
+def in_process(body: bytes, query: str, reps: int) -> float:
+    """Median seconds of what the service does with body, in this process without HTTP:
+    zraster.load of the bytes, then render_png at the query's compression."""
+    compression = 0 if "compression=0" in query else zraster.image.PNG_COMPRESSION
+    serve = lambda: zraster.render_png(zraster.load(body), compression=compression)  # noqa: E731
+    serve()  # unmeasured, as the POSTs' first
+    return _median(serve, reps)
+
+
 def measure(quick: bool, reps: int) -> dict:
     import httpx
     results = {"scenes": [], "scaling": [], "simd": [], "stages": [], "end_to_end": [], "reading": []}
@@ -493,7 +502,8 @@ def measure(quick: bool, reps: int) -> dict:
                     post, post_httpx = post_medians(port, client, url, body, query, reps)
                     results["end_to_end"].append({"scene": name, "body": form + (" " + query if query else ""),
                                                   "bytes": len(body), "core": z, "post_render": post,
-                                                  "post_render_httpx": post_httpx})
+                                                  "post_render_httpx": post_httpx,
+                                                  "in_process": in_process(body, query, reps)})
                 if scene.triangle_count >= 100_000 and "repeated" not in form:
                     results["stages"].append({"scene": name, "body": form, "stages": stages(body)})
         # A scene whose time is in its objects: reading each one in Python, not the core's work.
@@ -505,7 +515,8 @@ def measure(quick: bool, reps: int) -> dict:
         z = _median(lambda: zraster.render(scene), reps)
         post, post_httpx = post_medians(port, client, url, body, "", reps)
         results["end_to_end"].append({"scene": name, "body": "primitives", "bytes": len(body), "core": z,
-                                      "post_render": post, "post_render_httpx": post_httpx})
+                                      "post_render": post, "post_render_httpx": post_httpx,
+                                      "in_process": in_process(body, "", reps)})
         results["stages"].append({"scene": name, "body": "primitives", "stages": stages(body)})
         # Objects the bench does not choose to share: each its own inline mesh and material.
         name, wall = ("100 cubes, each its own inline mesh", cubes(10, 320, 180)) if quick else \
@@ -518,7 +529,8 @@ def measure(quick: bool, reps: int) -> dict:
             body = json.dumps(_jsonable(wall, binary)).encode()
             post, post_httpx = post_medians(port, client, url, body, "", reps)
             results["end_to_end"].append({"scene": name, "body": form, "bytes": len(body), "core": z,
-                                          "post_render": post, "post_render_httpx": post_httpx})
+                                          "post_render": post, "post_render_httpx": post_httpx,
+                                          "in_process": in_process(body, "", reps)})
             if not binary:
                 results["reading"].append({"what": f"{name}: zraster.load of its JSON text",
                                            "seconds": _median(lambda: zraster.load(body), reps)})
@@ -600,12 +612,15 @@ def report(r: dict) -> str:
                   "`http.client`, which leaves the time to the server; httpx, written in Python throughout, adds its "
                   "own parsing of the request and the response. The core frame is the first table's (a frame timed "
                   "right after a request runs slower, as the server winds down, so alternating them would flatter "
-                  "the ratio).",
-              "", "| scene | body | size MB | POST /render (JSON in, PNG out) ms | with httpx ms | core frame ms | ratio |",
-              "| --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+                  "the ratio). 'In process' is what the service does with the body without HTTP: `zraster.load` of "
+                  "the same bytes, then `render_png`; POST over it is what HTTP and the server add.",
+              "", "| scene | body | size MB | POST /render (JSON in, PNG out) ms | with httpx ms | core frame ms | ratio "
+                  "| in process ms | POST / in process |",
+              "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for s in r["end_to_end"]:
         lines.append(f"| {s['scene']} | {s['body']} | {s['bytes'] / 1e6:.1f} | {s['post_render'] * 1e3:.0f} | "
-                     f"{s['post_render_httpx'] * 1e3:.0f} | {s['core'] * 1e3:.1f} | {s['post_render'] / s['core']:.2f} |")
+                     f"{s['post_render_httpx'] * 1e3:.0f} | {s['core'] * 1e3:.1f} | {s['post_render'] / s['core']:.2f} | "
+                     f"{s['in_process'] * 1e3:.0f} | {s['post_render'] / s['in_process']:.2f} |")
     lines += ["", "Reading a scene in process, medians of --reps loads:", "", "| what | ms |", "| --- | ---: |"]
     lines += [f"| {s['what']} | {s['seconds'] * 1e3:.1f} |" for s in r["reading"]]
     for s in r["stages"]:

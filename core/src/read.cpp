@@ -14,6 +14,7 @@
 #include <cstdio>
 #include <cstring>
 #include <memory>
+#include <memory_resource>
 #include <string>
 #include <string_view>
 #include <unordered_map>
@@ -194,9 +195,12 @@ struct Small {
     enum Kind : uint8_t { kAbsent, kNull, kFalse, kTrue, kNumber, kString, kList, kObject } kind = kAbsent;
     Number number;
     std::string_view text;
-    std::vector<Small> items;  // kList: the first kMaxItems
-    uint64_t count = 0;        // kList: all of them
-    std::vector<std::pair<std::string_view, Small>> fields;  // kObject, in the text's order
+    std::pmr::vector<Small> items;  // kList: the first kMaxItems
+    uint64_t count = 0;             // kList: all of them
+    std::pmr::vector<std::pair<std::string_view, Small>> fields;  // kObject, in the text's order
+
+    Small() = default;
+    explicit Small(std::pmr::memory_resource *arena) : items(arena), fields(arena) {}
 
     bool given() const { return kind != kAbsent; }
     const Small &get(std::string_view key) const {
@@ -457,7 +461,13 @@ class Reader {
     }
     od::json_type type_of(od::value &v) { return take(v.type()); }
     Number read_number(od::value &v);
-    Small capture(od::value v, const Path &p, int depth);
+    // Small values live in `arena`: an object's in scratch_ (a few vectors each: allocating them
+    // one by one was a third of reading 10k placed tiles), those of the scene's top level on the heap.
+    Small capture(od::value v, const Path &p, int depth, std::pmr::memory_resource *arena);
+    std::pmr::memory_resource *top() const { return std::pmr::new_delete_resource(); }
+    alignas(std::max_align_t) unsigned char scratch_buffer_[1 << 14];
+    // Emptied as each object starts: nothing read into it outlives the object being read.
+    std::pmr::monotonic_buffer_resource scratch_{scratch_buffer_, sizeof scratch_buffer_};
     void check_cancel() {
         if (in_.cancel && __atomic_load_n(in_.cancel, __ATOMIC_RELAXED)) throw Cancelled();
     }
@@ -562,14 +572,14 @@ Number Reader::read_number(od::value &v) {
     return n;
 }
 
-Small Reader::capture(od::value v, const Path &p, int depth) {
-    Small s;
+Small Reader::capture(od::value v, const Path &p, int depth, std::pmr::memory_resource *arena) {
+    Small s(arena);
     switch (type_of(v)) {
         case od::json_type::array: {
             s.kind = Small::kList;
             for (auto item : take(v.get_array())) {
                 od::value x = take(std::move(item));
-                if (depth < kMaxDepth && s.items.size() < kMaxItems) s.items.push_back(capture(x, p.at(s.count), depth + 1));
+                if (depth < kMaxDepth && s.items.size() < kMaxItems) s.items.push_back(capture(x, p.at(s.count), depth + 1, arena));
                 ++s.count;
             }
             break;
@@ -582,7 +592,7 @@ Small Reader::capture(od::value v, const Path &p, int depth) {
                 std::string_view key = take(field.unescaped_key());
                 for (const auto &seen : s.fields)
                     if (seen.first == key) fail(p, "duplicate key " + in_quotes(key));
-                s.fields.emplace_back(key, capture(field.value(), p.field(key), depth + 1));
+                s.fields.emplace_back(key, capture(field.value(), p.field(key), depth + 1, arena));
             }
             break;
         }
@@ -709,7 +719,7 @@ Indices Reader::list_of_indices(od::array a, const Path &p, uint64_t max_rows) {
 
 // {"dtype", "shape": [N, 3], "base64"} or {"dtype", "shape", "buffer": K}: the bytes and their type.
 const void *Reader::binary(od::value v, const Path &p, bool indices, int32_t &dtype, uint64_t &rows, uint64_t max_rows) {
-    Small s;
+    Small s(&scratch_);
     s.kind = Small::kObject;
     std::string_view base64;
     bool has_base64 = false;
@@ -732,7 +742,7 @@ const void *Reader::binary(od::value v, const Path &p, bool indices, int32_t &dt
             marker.kind = Small::kString;
             s.fields.emplace_back(key, marker);
         } else {
-            s.fields.emplace_back(key, capture(x, p.field(key), 1));
+            s.fields.emplace_back(key, capture(x, p.field(key), 1, &scratch_));
         }
     }
     only(s, p, kBinaryFields);
@@ -870,7 +880,7 @@ Mesh Reader::read_mesh(od::value v, const Path &p, bool placed) {
     Mesh m;
     Indices triangles;
     uint64_t n_normals = 0;
-    Small file;
+    Small file(&scratch_);
     std::string_view other;  // a field beside "file"
     uint32_t seen = 0;
     for (auto f : take(v.get_object())) {
@@ -890,7 +900,7 @@ Mesh Reader::read_mesh(od::value v, const Path &p, bool placed) {
         } else if (bit == 4) {
             if (type_of(x) != od::json_type::null) m.normals = read_vectors(x, at, n_normals);  // null: none
         } else {
-            file = capture(x, at, 1);
+            file = capture(x, at, 1, &scratch_);
         }
     }
     if (file.given()) {
@@ -1107,10 +1117,11 @@ void Reader::material(const Small &s, const Path &p, zr_material &m) {
 void Reader::read_object(od::value v, const Path &p) {
     od::json_type type = type_of(v);
     if (type != od::json_type::object) fail(p, std::string("expected an object, got ") + kind_name(type));
+    scratch_.release();
     Mesh mesh;
     std::string name;
     bool has_mesh = false, named = false;
-    Small primitive_part, transform_part, material_part;
+    Small primitive_part(&scratch_), transform_part(&scratch_), material_part(&scratch_);
     for (auto f : take(v.get_object())) {
         od::field field = take(std::move(f));
         std::string_view key = take(field.unescaped_key());
@@ -1129,7 +1140,7 @@ void Reader::read_object(od::value v, const Path &p) {
             }
         } else if (part) {
             if (part->given()) fail(p, "duplicate key " + in_quotes(key));
-            *part = capture(x, at, 0);
+            *part = capture(x, at, 0, &scratch_);
         } else {
             unknown(p, key, kObjectFields);
         }
@@ -1358,7 +1369,7 @@ void Reader::read() {
             for (auto item : take(x.get_array())) {
                 od::value element = take(std::move(item));
                 if (key == "lights") {
-                    read_light(capture(element, at.at(i), 0), at.at(i));
+                    read_light(capture(element, at.at(i), 0, top()), at.at(i));
                 } else {
                     if (i % 1024 == 0) check_cancel();
                     read_object(element, at.at(i));
@@ -1368,7 +1379,7 @@ void Reader::read() {
         } else if (key == "meshes") {
             read_meshes(x, at);
         } else {
-            Small value = capture(x, at, 0);
+            Small value = capture(x, at, 0, top());
             if (key == "width") s.width = int32_t(integer(value, at, 1, ZR_MAX_IMAGE_SIDE));
             else if (key == "height") s.height = int32_t(integer(value, at, 1, ZR_MAX_IMAGE_SIDE));
             else if (key == "background") rgb(value, at, s.background, false, 1);

@@ -13,7 +13,8 @@ readback included), --reps times, and prints the ratio of the medians beside the
 the pairs' ratios (how noisy the run was); for a few points also a cold first frame of
 each in a fresh process (bench.speed.cold_starts). Then per knob the worst and the median
 ratio. With --out DIR it writes the tables as the sweep section at the end of
-DIR/performance.md (build/ by default, docs/ for the tracked one).
+DIR/performance.md and its plot as DIR/images/sweep.png (build/ by default, docs/ for the
+tracked ones).
 
 --hash renders every point in linear and in sRGB encoding and prints each image's SHA-256
 (no timing, no llvmpipe): the same list before and after a change to the core is the
@@ -291,6 +292,35 @@ def report(rows: list[dict], light: dict) -> str:
     return "\n".join(lines)
 
 
+def plot(rows: list[dict], path: Path) -> None:
+    """Each point's warm ratio, its pairs' range and its cold ratio, against the targets."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 0.28 * len(rows) + 1.2))
+    y = np.arange(len(rows))[::-1]
+    ratio = np.array([r["zraster"] / r["llvmpipe"] for r in rows])
+    spread = np.array([[q - r["pair_low"], r["pair_high"] - q] for r, q in zip(rows, ratio)]).T
+    ax.barh(y, ratio, xerr=spread, color="tab:blue", alpha=0.8, error_kw={"lw": 1, "alpha": 0.6},
+            label="warm frame (pairs' range)")
+    cold = [(yi, r["cold"]) for yi, r in zip(y, rows) if "cold" in r]
+    if cold:
+        ax.plot([c for _, c in cold], [yi for yi, _ in cold], "D", color="tab:orange", label="cold first frame")
+    for x, style, label in ((0.35, "--", "target 0.35"), (0.25, ":", "goal 0.25")):
+        ax.axvline(x, color="black", ls=style, lw=1, label=label)
+    ax.set_yticks(y, [f"{r['knob']}: {r['point']}" for r in rows], fontsize=8)
+    ax.set_xlabel("zraster's frame / llvmpipe's (median; lower is faster)")
+    ax.set_xlim(0, max(1.0, float(ratio.max()) * 1.1))
+    ax.grid(True, axis="x", alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.suptitle("zraster against Mesa llvmpipe along the sweep's knobs")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def section(text: str, command: str, quick: bool) -> str:
     width, height = size(quick)
     return (f"{SECTION}\n\nMade by `{command}`: a base scene and, one knob at a time, scenes that differ from it "
@@ -304,6 +334,7 @@ def section(text: str, command: str, quick: bool) -> str:
             "runs' own ratios; a cold ratio is bench.speed's cold first frame (fresh processes, medians of 5); "
             f"'1 thread / all' is a frame on one thread over one on every core, for the points of "
             f"{SCALING_TRIANGLES:,} triangles or more.\n\n"
+            "![each point's ratio against llvmpipe](images/sweep.png)\n\n"
             f"{text}\n")
 
 
@@ -341,8 +372,10 @@ def main(argv: list[str]) -> int:
             print(digest, name)
         return 0
     reps = args.reps or (3 if args.quick else 7)
-    text = report(*measure(args.quick, reps))
+    rows, light = measure(args.quick, reps)
+    text = report(rows, light)
     print(text)
+    plot(rows, args.out / "images" / "sweep.png")
     command = "python -m bench.sweep" + (" --quick" if args.quick else "") + f" --reps {reps} --out {args.out}"
     write_section(args.out / "performance.md", section(text, command, args.quick))
     print(f"wrote {args.out / 'performance.md'}")

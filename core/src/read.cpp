@@ -464,6 +464,7 @@ class Reader {
     // Small values live in `arena`: an object's in scratch_ (a few vectors each: allocating them
     // one by one was a third of reading 10k placed tiles), those of the scene's top level on the heap.
     Small capture(od::value v, const Path &p, int depth, std::pmr::memory_resource *arena);
+    void capture_into(Small &s, od::value v, const Path &p, int depth);  // s's arena holds its parts
     std::pmr::memory_resource *top() const { return std::pmr::new_delete_resource(); }
     alignas(std::max_align_t) unsigned char scratch_buffer_[1 << 14];
     // Emptied as each object starts: nothing read into it outlives the object being read.
@@ -574,12 +575,20 @@ Number Reader::read_number(od::value &v) {
 
 Small Reader::capture(od::value v, const Path &p, int depth, std::pmr::memory_resource *arena) {
     Small s(arena);
+    capture_into(s, v, p, depth);
+    return s;
+}
+
+// Built where it is kept, not returned and moved: the moves were most of a small value's cost.
+void Reader::capture_into(Small &s, od::value v, const Path &p, int depth) {
     switch (type_of(v)) {
         case od::json_type::array: {
             s.kind = Small::kList;
+            s.items.reserve(4);  // a vector, a matrix's row: grown from one, a list of 3 moved its items twice
             for (auto item : take(v.get_array())) {
                 od::value x = take(std::move(item));
-                if (depth < kMaxDepth && s.items.size() < kMaxItems) s.items.push_back(capture(x, p.at(s.count), depth + 1, arena));
+                if (depth < kMaxDepth && s.items.size() < kMaxItems)
+                    capture_into(s.items.emplace_back(s.items.get_allocator().resource()), x, p.at(s.count), depth + 1);
                 ++s.count;
             }
             break;
@@ -587,12 +596,15 @@ Small Reader::capture(od::value v, const Path &p, int depth, std::pmr::memory_re
         case od::json_type::object: {
             s.kind = Small::kObject;
             if (depth >= kMaxDepth) break;  // no part of a scene nests so deep: an error follows
+            s.fields.reserve(4);
             for (auto f : take(v.get_object())) {
                 od::field field = take(std::move(f));
                 std::string_view key = take(field.unescaped_key());
                 for (const auto &seen : s.fields)
                     if (seen.first == key) fail(p, "duplicate key " + in_quotes(key));
-                s.fields.emplace_back(key, capture(field.value(), p.field(key), depth + 1, arena));
+                auto &kept = s.fields.emplace_back(std::piecewise_construct, std::forward_as_tuple(key),
+                                                   std::forward_as_tuple(s.fields.get_allocator().resource()));
+                capture_into(kept.second, field.value(), p.field(key), depth + 1);
             }
             break;
         }
@@ -611,7 +623,6 @@ Small Reader::capture(od::value v, const Path &p, int depth, std::pmr::memory_re
             if (!take(v.is_null())) syntax(simdjson::N_ATOM_ERROR);
             s.kind = Small::kNull;
     }
-    return s;
 }
 
 // ---- arrays

@@ -273,10 +273,11 @@ struct Lanes {
     int n = 0;
     bool unit_normals = false;  // normalized already: normalizing again could move a bit
     bool one_material = true;  // every lane's material equals lane 0's (same_material)
-    int32_t k[kLanes + kRunBlock - 1];  // the sample's column
-    const zr_material *material[kLanes + kRunBlock - 1];
-    double px[kLanes + kRunBlock - 1], py[kLanes + kRunBlock - 1], pz[kLanes + kRunBlock - 1];  // world position
-    double nx[kLanes + kRunBlock - 1], ny[kLanes + kRunBlock - 1], nz[kLanes + kRunBlock - 1];  // normal
+    static constexpr int kRoom = kLanes + kRunBlock - 1;  // gather_run's last block may pass kLanes
+    int32_t k[kRoom];  // the sample's column
+    const zr_material *material[kRoom];
+    double px[kRoom], py[kRoom], pz[kRoom];  // world position
+    double nx[kRoom], ny[kRoom], nz[kRoom];  // interpolated normal, flipped on a back face
     double r[kLanes], g[kLanes], b[kLanes];
 };
 

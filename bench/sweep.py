@@ -7,9 +7,9 @@ A base scene -- a wall of 10,000 tiles (125 x 80), each a slightly bulged patch 
 quads placed by translate/rotate/scale, 100 materials, one point light, filling a
 1280x720 view -- and, one knob at a time, scenes that differ from it in one respect:
 materials, screen coverage, overdraw, triangle size, transforms, how meshes are written,
-lights, samples, encoding. For each point it alternates zraster's warm frame (a loaded
-Scene to RGB8, all cores) and llvmpipe's (bench.speed's: the same world-space triangles,
-readback included), --reps times, and prints the ratio of the medians beside the range of
+lights, samples, encoding -- and a few scenes that turn several knobs at once. For each
+point it alternates zraster's warm frame (a loaded Scene to RGB8, all cores) and
+llvmpipe's (bench.speed's: the same world-space triangles, readback included), --reps times, and prints the ratio of the medians beside the range of
 the pairs' ratios (how noisy the run was); for a few points also a cold first frame of
 each in a fresh process (bench.speed.cold_starts). Then per knob the worst and the median
 ratio. With --out DIR it writes the tables as the sweep section at the end of
@@ -84,9 +84,24 @@ def knobs() -> dict[str, list[tuple[str, Point]]]:
     }
 
 
+# Scenes that turn several knobs at once, as scenes that were not written for the sweep do:
+# a wall of cubes each its own material, lit by 5 lights, 4 samples, sRGB; 200 patches, each
+# its own mesh and material, under 2 lights.
+COMBINED = [("3,000 tiles of 1 quad, 3,000 materials, 5 point lights, 4 samples, srgb",
+             replace(BASE, grid=(60, 50), quads=1, materials=3000, lights=5, samples=4, encoding="srgb")),
+            ("200 tiles of 8x8 quads, each its own mesh and material, 2 point lights",
+             replace(BASE, grid=(20, 10), quads=8, materials=200, meshes="own", lights=2))]
+
+
+def points() -> list[tuple[str, str, Point]]:
+    """(knob, label, point) of every knob's points, then the combined ones."""
+    return [(knob, label, p) for knob, pts in knobs().items() for label, p in pts] + \
+        [("combined", label, p) for label, p in COMBINED]
+
+
 # Points that also get a cold first frame: the base, and the ones a cold start may feel most.
 COLD = {("materials", "100"), ("materials", "10,000"), ("triangle size", "tiles of 8x8 quads"),
-        ("lights", "32 point")}
+        ("lights", "32 point"), ("combined", COMBINED[0][0])}
 COLD_QUICK = {("materials", "100")}
 
 
@@ -256,15 +271,14 @@ def measure(quick: bool, reps: int) -> list[dict]:
     width, height = size(quick)
     cold = COLD_QUICK if quick else COLD
     rows = []
-    for knob, points in knobs().items():
-        for label, p in points:
-            doc = scene(p, width, height)
-            row = {"knob": knob, "point": label, **measure_point(doc, p.samples, reps)}
-            if (knob, label) in cold:
-                cz, _, cg = speed.cold_starts(doc)
-                row["cold"] = cz / cg
-            rows.append(row)
-            print(f"  {knob}: {label}: {row['zraster'] / row['llvmpipe']:.2f}", file=sys.stderr, flush=True)
+    for knob, label, p in points():
+        doc = scene(p, width, height)
+        row = {"knob": knob, "point": label, **measure_point(doc, p.samples, reps)}
+        if (knob, label) in cold:
+            cz, _, cg = speed.cold_starts(doc)
+            row["cold"] = cz / cg
+        rows.append(row)
+        print(f"  {knob}: {label}: {row['zraster'] / row['llvmpipe']:.2f}", file=sys.stderr, flush=True)
     return rows, light_cost(width, height, reps)
 
 
@@ -331,7 +345,7 @@ def section(text: str, command: str, quick: bool) -> str:
             "area light is 2 x 2 points); with 4 or 16 samples llvmpipe draws at 2 or 4 times the width and "
             "height (every sample shaded, as zraster does; its box filter is not timed). The ratio is zraster's "
             "warm frame over llvmpipe's, medians of the alternating runs; 'pairs' ratios' is the range of the "
-            "runs' own ratios; a cold ratio is bench.speed's cold first frame (fresh processes, medians of 5); "
+            "runs' own ratios; 'combined' scenes turn several knobs at once; a cold ratio is bench.speed's cold first frame (fresh processes, medians of 5); "
             f"'1 thread / all' is a frame on one thread over one on every core, for the points of "
             f"{SCALING_TRIANGLES:,} triangles or more.\n\n"
             "![each point's ratio against llvmpipe](images/sweep.png)\n\n"
@@ -350,12 +364,11 @@ def hashes(quick: bool) -> list[tuple[str, str]]:
     """(name, SHA-256 of the RGB8 image) of every point, in linear and in sRGB encoding."""
     width, height = size(quick)
     out = []
-    for knob, points in knobs().items():
-        for label, p in points:
-            for encoding in ("linear", "srgb"):
-                image = zraster.render(scene(replace(p, encoding=encoding), width, height))
-                out.append((f"{width}x{height} {knob}: {label} ({encoding})",
-                            hashlib.sha256(np.ascontiguousarray(image).tobytes()).hexdigest()))
+    for knob, label, p in points():
+        for encoding in ("linear", "srgb"):
+            image = zraster.render(scene(replace(p, encoding=encoding), width, height))
+            out.append((f"{width}x{height} {knob}: {label} ({encoding})",
+                        hashlib.sha256(np.ascontiguousarray(image).tobytes()).hexdigest()))
     return out
 
 

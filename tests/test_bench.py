@@ -37,7 +37,7 @@ def test_color_benchmark_prints_rates_and_agreement():
 
 # The sweep's scenes, generated as the sweep generates them (its timing is not run here).
 
-SWEEP_POINTS = [(knob, label, p) for knob, points in sweep.knobs().items() for label, p in points]
+SWEEP_POINTS = sweep.points()
 
 
 @pytest.mark.parametrize("knob, label, point", SWEEP_POINTS, ids=[f"{k}: {l}" for k, l, _ in SWEEP_POINTS])

@@ -238,7 +238,8 @@ namespace {
 
 // `count` pixels from `first` on, from their mean intensities: channel after channel,
 // so the linear case compiles to vector instructions.
-void store_pixels(const Frame &f, const zr_target &target, size_t first, const dvec3 *mean, size_t count) {
+ZR_INLINE void store_pixels_body(const Frame &f, const zr_target &target, size_t first, const dvec3 *mean,
+                                 size_t count) {
     const double *in = &mean[0].x;  // dvec3 is three packed doubles
     uint8_t *out = target.rgb8 + 3 * first;
     const size_t n = 3 * count;
@@ -250,6 +251,29 @@ void store_pixels(const Frame &f, const zr_target &target, size_t first, const d
     }
     if (target.linear)
         for (size_t j = 0; j < n; ++j) target.linear[3 * first + j] = float(in[j]);
+}
+
+// One copy per instruction set, as the lighting (a tenth of a large triangle's frame on SSE2).
+void store_pixels_baseline(const Frame &f, const zr_target &target, size_t first, const dvec3 *mean, size_t count) {
+    store_pixels_body(f, target, first, mean, count);
+}
+#if defined(__x86_64__)
+__attribute__((target("avx2"))) void store_pixels_avx2(const Frame &f, const zr_target &target, size_t first,
+                                                       const dvec3 *mean, size_t count) {
+    store_pixels_body(f, target, first, mean, count);
+}
+__attribute__((target("avx512f"))) void store_pixels_avx512(const Frame &f, const zr_target &target, size_t first,
+                                                           const dvec3 *mean, size_t count) {
+    store_pixels_body(f, target, first, mean, count);
+}
+#endif
+
+void store_pixels(const Frame &f, const zr_target &target, size_t first, const dvec3 *mean, size_t count) {
+#if defined(__x86_64__)
+    if (f.simd == ZR_SIMD_AVX512) return store_pixels_avx512(f, target, first, mean, count);
+    if (f.simd == ZR_SIMD_AVX2) return store_pixels_avx2(f, target, first, mean, count);
+#endif
+    store_pixels_baseline(f, target, first, mean, count);
 }
 
 }  // namespace

@@ -103,18 +103,28 @@ bool every_chunk(int workers, size_t n, Check check) {
     return ok;
 }
 
+// The checks of object i, whose messages start with its path, written only for the check
+// that fails (written for each, they were most of checking 10k small objects).
+struct ObjectChecks {
+    uint64_t i;
+    std::string at() const { return "objects[" + std::to_string(i) + "]"; }
+    void operator()(bool ok, const char *message) const {
+        if (!ok) throw Invalid(at() + message);
+    }
+};
+
 // The finite values and the indices in range of an object's arrays.
-void check_arrays(const zr_object &o, const std::string &at, int workers) {
+void check_arrays(const zr_object &o, const ObjectChecks &require_of, int workers) {
     auto finite_values = [&](const double *v) {
         return every_chunk(workers, 3 * o.n_positions, [&](size_t b, size_t e) { return finite(v + b, e - b); });
     };
-    require(finite_values(o.positions), at + ".positions: values must be finite");
-    require(!o.normals || finite_values(o.normals), at + ".normals: values must be finite");
+    require_of(finite_values(o.positions), ".positions: values must be finite");
+    require_of(!o.normals || finite_values(o.normals), ".normals: values must be finite");
     if (!every_chunk(workers, 3 * o.n_triangles,
                      [&](size_t b, size_t e) { return all_below(o.triangles + b, e - b, o.n_positions); }))
         for (uint64_t t = 0;; ++t)  // the first one out of range, for the message
             if (o.triangles[t] >= o.n_positions)
-                throw Invalid(at + ".triangles[" + std::to_string(t / 3) + "]: index " +
+                throw Invalid(require_of.at() + ".triangles[" + std::to_string(t / 3) + "]: index " +
                               std::to_string(o.triangles[t]) + " out of range (" +
                               std::to_string(o.n_positions) + " positions)");
 }
@@ -159,23 +169,23 @@ std::vector<uint32_t> first_alike(const zr_scene &s) {
 // workers: for the arrays of a lone big object (a scene of many is checked object by object);
 // arrays: whether to read its arrays, false where an earlier object had the same ones read.
 void check_object(const zr_object &o, uint64_t i, int workers, bool arrays) {
-    std::string at = "objects[" + std::to_string(i) + "]";
-    require(o.n_positions == 0 || o.positions, at + ".positions: NULL");
-    require(o.n_triangles == 0 || o.triangles, at + ".triangles: NULL");
-    require(o.n_positions < (uint64_t(1) << 31), at + ".positions: too many");
-    if (arrays) check_arrays(o, at, workers);
-    require(finite(o.matrix, 16), at + ".matrix: values must be finite");
-    require(o.matrix[12] == 0 && o.matrix[13] == 0 && o.matrix[14] == 0 && o.matrix[15] == 1,
-            at + ".matrix: last row must be [0, 0, 0, 1] (affine)");
+    const ObjectChecks require_of{i};
+    require_of(o.n_positions == 0 || o.positions, ".positions: NULL");
+    require_of(o.n_triangles == 0 || o.triangles, ".triangles: NULL");
+    require_of(o.n_positions < (uint64_t(1) << 31), ".positions: too many");
+    if (arrays) check_arrays(o, require_of, workers);
+    require_of(finite(o.matrix, 16), ".matrix: values must be finite");
+    require_of(o.matrix[12] == 0 && o.matrix[13] == 0 && o.matrix[14] == 0 && o.matrix[15] == 1,
+               ".matrix: last row must be [0, 0, 0, 1] (affine)");
     const double det = glm::determinant(dmat3(model_matrix(o.matrix)));
-    require(det != 0 && std::isfinite(det), at + ".matrix: not invertible in doubles (normals need its inverse)");
+    require_of(det != 0 && std::isfinite(det), ".matrix: not invertible in doubles (normals need its inverse)");
     const zr_material &m = o.material;
-    require(finite(m.color, 3) && std::isfinite(m.ka) && std::isfinite(m.kd) &&
-                std::isfinite(m.ks) && std::isfinite(m.ns),
-            at + ".material: values must be finite");
-    require(m.color[0] >= 0 && m.color[1] >= 0 && m.color[2] >= 0 && m.ka >= 0 && m.kd >= 0 &&
-                m.ks >= 0 && m.ns >= 0,
-            at + ".material: values must be >= 0");
+    require_of(finite(m.color, 3) && std::isfinite(m.ka) && std::isfinite(m.kd) && std::isfinite(m.ks) &&
+                   std::isfinite(m.ns),
+               ".material: values must be finite");
+    require_of(m.color[0] >= 0 && m.color[1] >= 0 && m.color[2] >= 0 && m.ka >= 0 && m.kd >= 0 && m.ks >= 0 &&
+                   m.ns >= 0,
+               ".material: values must be >= 0");
 }
 
 // zr_target.on_rows: bands end out of order, and the rows given are those of the first

@@ -6,12 +6,15 @@ from __future__ import annotations
 
 import base64
 import binascii
+import collections
 import copy
+import enum
 import json
 import subprocess
 import sys
 
 import numpy as np
+import orjson
 import pytest
 from fastapi.testclient import TestClient
 from hypothesis import given, settings
@@ -235,6 +238,76 @@ def test_a_dict_that_json_cannot_write_says_what_and_where():
     loop.append(loop)
     with pytest.raises(zraster.SceneError, match="contains itself"):
         zraster.load(scene(objects=loop))
+
+
+class Shading(enum.Enum):
+    FLAT = "flat"
+
+
+class NamedShading(str, enum.Enum):
+    FLAT = "flat"
+
+
+def test_what_orjson_would_write_and_json_cannot_is_refused_as_before():
+    for value in (Shading.FLAT, orjson.Fragment(b'"flat"')):
+        with pytest.raises(zraster.SceneError, match=f"^scene: cannot be written as JSON: {type(value).__name__} is not a JSON value"):
+            zraster.load(scene(render={"shading": value}))
+    flat = zraster.render(scene(render={"shading": "flat"}))
+    for same in (NamedShading.FLAT, collections.OrderedDict(shading="flat")):
+        doc = scene(render={"shading": same}) if isinstance(same, str) else scene(render=same)
+        np.testing.assert_array_equal(zraster.render(doc), flat)
+
+
+def test_a_nan_deep_in_a_dict_with_none_beside_it_names_its_field():
+    # orjson writes NaN as null, which "normals" takes for none: the dict must not read as good
+    doc = scene(objects=[{"mesh": dict(TRIANGLE, normals=None)}] * 3)
+    assert zraster.scene._fast_json(doc) is not None and zraster.load(doc).objects[2].normals is None
+    for nan in (float("nan"), float("-inf"), np.float64("nan")):
+        bad = scene(objects=[{"mesh": dict(TRIANGLE, normals=None)}] * 3
+                    + [{"mesh": TRIANGLE, "transform": {"translate": [0, nan, 0]}}])
+        with pytest.raises(zraster.SceneError) as e:
+            zraster.load(bad)
+        assert str(e.value) == "objects[3].transform.translate[1]: NaN or infinity is not allowed"
+        assert e.value.field == "objects[3].transform.translate[1]"
+        with pytest.raises(zraster.SceneError, match=r"^objects\[0\]\.mesh\.normals: expected a list of \[x, y, z\] rows"):
+            zraster.load(scene(objects=[{"mesh": dict(TRIANGLE, normals=nan)}]))
+
+
+def test_a_dict_of_numpy_numbers_and_none_is_written_by_orjson():
+    doc = scene(width=np.int64(24), ambient=np.float64(0.1), background=np.float32([0.1, 0.2, 0.3]),
+                objects=[{"mesh": dict(TRIANGLE, normals=None), "transform": {"scale": np.float64(0.5)}}])
+    assert zraster.scene._fast_json(doc) is not None
+    np.testing.assert_array_equal(zraster.render(doc), zraster.render(as_text(doc)))
+
+
+FLOAT = st.floats(allow_nan=False, allow_infinity=False)
+SMALL = st.one_of(st.floats(-2, 2), st.integers(-2, 2), st.floats(-2, 2).map(np.float64), st.floats(-2, 2, width=32).map(np.float32))
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.lists(st.lists(FLOAT, min_size=3, max_size=3), min_size=1, max_size=4))
+def test_a_dict_of_floats_of_every_kind_reads_the_doubles_it_holds(rows):
+    s = zraster.load({"objects": [{"mesh": {"positions": rows, "triangles": []}}]})
+    positions = s.objects[0].positions
+    assert positions.tolist() == rows and (np.signbit(positions) == np.signbit(rows)).all()
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(st.lists(SMALL, min_size=12, max_size=12), st.floats(0.01, 1), st.floats(1, 200))
+def test_a_dict_of_floats_of_every_kind_renders_the_bits_of_its_json_text(v, ks, ns):
+    doc = scene(background=[abs(x) / 2 for x in v[:3]], camera={"eye": [v[3], v[4], 5]},
+                lights=[{"type": "point", "position": [v[5], 2, 4], "intensity": [abs(x) / 2 for x in v[6:9]]}],
+                objects=[{"mesh": TRIANGLE, "transform": {"translate": v[9:12], "rotate_deg": v[:3], "scale": ns / 100},
+                          "material": {"ks": ks, "ns": ns}}])
+    text = json.dumps(doc, default=float)
+    try:
+        image = zraster.render(doc)
+    except zraster.SceneError as e:  # e.g. an eye on its target: the same message from the text
+        with pytest.raises(zraster.SceneError) as from_text:
+            zraster.render(text)
+        assert str(from_text.value) == str(e)
+        return
+    np.testing.assert_array_equal(zraster.render(text), image)
 
 
 # ---- numbers and base64, as JSON and RFC 4648 write them

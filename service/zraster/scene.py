@@ -9,11 +9,15 @@ the JSON path of the culprit, e.g. ``objects[2].mesh.triangles[17]: index 40 out
 (30 positions)``; the path is also its ``field``.
 
 A dict is written out as JSON text for the reader; its numpy arrays of N x 3 numbers go
-with it as buffers that the core reads where they are, so a big mesh costs no copy.
+with it as buffers that the core reads where they are, so a big mesh costs no copy. orjson
+writes it where it can write it as json.dumps would (the same values: plain dicts, lists,
+tuples, strings, numbers of 64 bits, numpy's numbers, no NaN), json.dumps otherwise; a
+scene the reader rejects is read again from json.dumps's text, so its message is the same.
 """
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import re
@@ -287,6 +291,18 @@ class _Writer:
             return dict(value)
         raise TypeError(f"{type(value).__name__} is not a JSON value")
 
+    def numpy(self, value):
+        """orjson's default: numpy's numbers and arrays of numbers as default writes them,
+        nothing else (json.dumps writes the rest: an array of objects or dates could hold
+        what orjson writes and json cannot)."""
+        if type(value) is np.float64:  # the commonest: a float subclass, which orjson leaves to default
+            return float(value)
+        if isinstance(value, np.ndarray) and value.dtype.kind in "biuf":
+            return self.array(value)
+        if isinstance(value, np.generic):
+            return value.item()
+        raise TypeError(f"{type(value).__name__} is left to json.dumps")
+
     def array(self, a: np.ndarray):
         if a.ndim != 2 or a.shape[1] != 3 or a.dtype.kind not in "fiu":
             return a.tolist()  # the reader says what is wrong with it, element by element
@@ -327,7 +343,50 @@ def _decimal(n: int) -> str:
     return ("-" if n < 0 else "") + str(magnitude) + "".join(reversed(chunks))
 
 
+# What orjson writes as json.dumps does: not an Enum, UUID or orjson.Fragment (which orjson
+# writes and json cannot), nor a subclass (json.dumps calls a dict subclass's items()).
+_PLAIN_TYPES = frozenset({dict, list, tuple, str, int, float, bool, type(None), np.ndarray}
+                         | {np.dtype(code).type for code in "?bhilqpBHILQPefd"})
+
+
+def _fast_json(doc) -> tuple[bytes, list[np.ndarray]] | None:
+    """The document's text and lent arrays written by orjson, or None where orjson cannot
+    write it exactly as json.dumps would (then json.dumps writes it)."""
+    import orjson  # here: a scene given as text never needs it
+
+    writer = _Writer()
+    try:
+        text = orjson.dumps(doc, default=writer.numpy, option=orjson.OPT_PASSTHROUGH_SUBCLASS
+                            | orjson.OPT_PASSTHROUGH_DATACLASS | orjson.OPT_PASSTHROUGH_DATETIME)
+    except TypeError:  # orjson.JSONEncodeError: over 64 bits, a key not a str, a cycle, 255 levels, ...
+        return None
+    # orjson writes NaN and infinities as null: the nulls must be the document's own None
+    nulls = text.count(b"null")
+    if not _plain(doc) or (nulls and nulls != _nones(doc)):
+        return None
+    return text, writer.lent
+
+
+def _levels(doc):
+    """The document a level of its tree at a time: gc.get_referents visits a level in C (a
+    dict's values, and its keys if one is not a str). No cycle: orjson has written it."""
+    level = [doc]
+    while level:
+        yield level
+        level = gc.get_referents(*level)
+
+
+def _plain(doc) -> bool:
+    return all(_PLAIN_TYPES.issuperset(map(type, level)) for level in _levels(doc))
+
+
+def _nones(doc) -> int:
+    return sum(list(map(type, level)).count(type(None)) for level in _levels(doc))
+
+
 def _as_json(doc) -> tuple[bytes, list[np.ndarray]]:
+    """The document's text and lent arrays written by json.dumps, which says what it cannot
+    write, or marks it for the reader to say where."""
     import json  # here: a scene given as text never needs it
 
     writer = _Writer()
@@ -379,6 +438,12 @@ def load(doc: Any, limits: Limits | None = None, files: Mapping[str, Any] | None
         if files is None:
             files = _Folder(os.path.dirname(path))
     else:
+        fast = _fast_json(doc)
+        if fast is not None:
+            try:
+                return _read(*fast, limits, files, cancel)
+            except SceneError:
+                pass  # read again from json.dumps's text: the message quotes what that text says
         text, lent = _as_json(doc)
     return _read(text, lent, limits, files, cancel)
 

@@ -347,6 +347,7 @@ def _decimal(n: int) -> str:
 # writes and json cannot), nor a subclass (json.dumps calls a dict subclass's items()).
 _PLAIN_TYPES = frozenset({dict, list, tuple, str, int, float, bool, type(None), np.ndarray}
                          | {np.dtype(code).type for code in "?bhilqpBHILQPefd"})
+_CONTAINERS = frozenset({dict, list, tuple})
 
 
 def _fast_json(doc) -> tuple[bytes, list[np.ndarray]] | None:
@@ -377,7 +378,13 @@ def _levels(doc):
 
 
 def _plain(doc) -> bool:
-    return all(_PLAIN_TYPES.issuperset(map(type, level)) for level in _levels(doc))
+    for level in _levels(doc):
+        kinds = set(map(type, level))
+        if not kinds <= _PLAIN_TYPES:
+            return False
+        if kinds.isdisjoint(_CONTAINERS):  # leaves only: no level below
+            return True
+    return True
 
 
 def _nones(doc) -> int:

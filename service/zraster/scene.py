@@ -297,9 +297,9 @@ class _Writer:
         what orjson writes and json cannot)."""
         if type(value) is np.float64:  # the commonest: a float subclass, which orjson leaves to default
             return float(value)
-        if isinstance(value, np.ndarray) and value.dtype.kind in "biuf":
+        if type(value) is np.ndarray and value.dtype.kind in "biuf":
             return self.array(value)
-        if isinstance(value, np.generic):
+        if type(value) in _NUMPY_NUMBERS:
             return value.item()
         raise TypeError(f"{type(value).__name__} is left to json.dumps")
 
@@ -345,8 +345,8 @@ def _decimal(n: int) -> str:
 
 # What orjson writes as json.dumps does: not an Enum, UUID or orjson.Fragment (which orjson
 # writes and json cannot), nor a subclass (json.dumps calls a dict subclass's items()).
-_PLAIN_TYPES = frozenset({dict, list, tuple, str, int, float, bool, type(None), np.ndarray}
-                         | {np.dtype(code).type for code in "?bhilqpBHILQPefd"})
+_NUMPY_NUMBERS = frozenset(np.dtype(code).type for code in "?bhilqpBHILQPefd")
+_PLAIN_TYPES = frozenset({dict, list, tuple, str, int, float, bool, type(None), np.ndarray}) | _NUMPY_NUMBERS
 _CONTAINERS = frozenset({dict, list, tuple})
 
 
@@ -356,7 +356,7 @@ def _fast_json(doc) -> tuple[bytes, list[np.ndarray]] | None:
     import orjson  # here: a scene given as text never needs it
 
     writer = _Writer()
-    try:
+    try:  # subclasses, dataclasses and datetimes go to default, which refuses them
         text = orjson.dumps(doc, default=writer.numpy, option=orjson.OPT_PASSTHROUGH_SUBCLASS
                             | orjson.OPT_PASSTHROUGH_DATACLASS | orjson.OPT_PASSTHROUGH_DATETIME)
     except TypeError:  # orjson.JSONEncodeError: over 64 bits, a key not a str, a cycle, 255 levels, ...

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -33,6 +34,20 @@ def test_accuracy_benchmark_writes_table_and_plot(tmp_path):
 def test_color_benchmark_prints_rates_and_agreement():
     text = run("bench.color_speed", "20000")
     assert "M colors/s" in text and "max |difference|" in text
+
+
+def test_cold_benchmark_times_each_step_of_a_cold_frame_and_pairs_two_builds(tmp_path):
+    package = Path(zraster.__file__).parent
+    (tmp_path / "zraster").symlink_to(package, target_is_directory=True)  # the same build, found through --against
+    out = subprocess.run([sys.executable, "-m", "bench.cold", "--quick", "--runs", "1", "--against", str(tmp_path)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300, env=dict(os.environ, TMPDIR=str(tmp_path)))
+    assert out.returncode == 0, out.stderr
+    text = out.stdout
+    assert "base scene of bench.sweep at 480x270" in text
+    for build in ("this", "against"):
+        line = next(line for line in text.splitlines() if line.startswith(build + ":"))
+        assert all(step in line for step in ("import zraster", "load(dict)", "first render", "import + render(dict)"))
+    assert "this / against, paired medians:" in text
 
 
 # The sweep's scenes, generated as the sweep generates them (its timing is not run here).

@@ -250,7 +250,8 @@ class NamedShading(str, enum.Enum):
 
 def test_what_orjson_would_write_and_json_cannot_is_refused_as_before():
     for value in (Shading.FLAT, orjson.Fragment(b'"flat"')):
-        with pytest.raises(zraster.SceneError, match=f"^scene: cannot be written as JSON: {type(value).__name__} is not a JSON value"):
+        message = f"^scene: cannot be written as JSON: {type(value).__name__} is not a JSON value"
+        with pytest.raises(zraster.SceneError, match=message):
             zraster.load(scene(render={"shading": value}))
     flat = zraster.render(scene(render={"shading": "flat"}))
     for same in (NamedShading.FLAT, collections.OrderedDict(shading="flat")):
@@ -281,7 +282,8 @@ def test_a_dict_of_numpy_numbers_and_none_is_written_by_orjson():
 
 
 FLOAT = st.floats(allow_nan=False, allow_infinity=False)
-SMALL = st.one_of(st.floats(-2, 2), st.integers(-2, 2), st.floats(-2, 2).map(np.float64), st.floats(-2, 2, width=32).map(np.float32))
+SMALL = st.one_of(st.floats(-2, 2), st.integers(-2, 2), st.floats(-2, 2).map(np.float64),
+                  st.floats(-2, 2, width=32).map(np.float32))
 
 
 @settings(max_examples=200, deadline=None, derandomize=True)

@@ -290,6 +290,9 @@ void transform_lanes(const Frame &f, const Placed &at, const double *p, const do
 
 }  // namespace
 
+// An object's box test and matrices cost about what transforming this many vertices does.
+constexpr uint64_t kObjectWork = 32;
+
 void transform_objects(Frame &f) {
     // Which objects lie outside, a pass over the positions of each set of arrays once: the
     // workers share out the small objects, and each big one's positions.
@@ -317,23 +320,36 @@ void transform_objects(Frame &f) {
     for (uint64_t i = 0; i < f.scene.n_objects; ++i) {
         const zr_object &o = f.scene.objects[i];
         if (big(o) && f.alike[i] == i) test(i, shared_box_of(f.threads, o));
-        else if (o.n_positions > 0 && f.alike[i] != i) test(i, box[f.alike[i]]);  // the same positions' box
     }
+    // The objects placing arrays an earlier one holds take its box, and the placed objects
+    // their matrices, shared out too: one by one, 20k placements of one mesh kept the
+    // transform on one core.
+    const int per_object = worth_threads(f.threads, kObjectWork * f.scene.n_objects);
+    parallel_for(per_object, f.scene.n_objects, 1, [&](size_t begin, size_t end) {
+        for (size_t i = begin; i < end; ++i)
+            if (f.scene.objects[i].n_positions > 0 && f.alike[i] != i) test(i, box[f.alike[i]]);
+    });
     uint64_t vertices = 0, triangles = 0;
+    f.placed.reserve(size_t(std::count(outside.begin(), outside.end(), 0)));  // grown, 20k placements moved 8 MB
     for (uint64_t i = 0; i < f.scene.n_objects; ++i) {
         const zr_object &o = f.scene.objects[i];
         f.stats.triangles_in += o.n_triangles;
-        dmat4 model = model_matrix(o.matrix);
-        dmat3 normal_to_world = normal_matrix(model);
         if (outside[i]) {
             f.stats.objects_outside++;
             f.stats.triangles_outside += o.n_triangles;
             continue;
         }
-        f.placed.push_back({uint32_t(i), uint32_t(vertices), triangles, model, normal_to_world});
+        f.placed.push_back({uint32_t(i), uint32_t(vertices), triangles, dmat4(), dmat3()});
         vertices += o.n_positions;
         triangles += o.n_triangles;
     }
+    parallel_for(per_object, f.placed.size(), 1, [&](size_t begin, size_t end) {
+        for (size_t p = begin; p < end; ++p) {
+            Placed &at = f.placed[p];
+            at.model = model_matrix(f.scene.objects[at.object].matrix);
+            at.normal_to_world = normal_matrix(at.model);
+        }
+    });
     // Not lent by a workspace that had room.
     const bool fresh = f.vertices.capacity() < vertices || f.rest.capacity() < vertices;
     f.vertices.resize(vertices);

@@ -15,6 +15,11 @@ std::vector<PointLight> expand_lights(const zr_scene &scene) {
     const zr_light *lights = scene.lights;
     const uint64_t n = scene.n_lights;
     std::vector<PointLight> out;
+    uint64_t points = 0;  // sized once: an area light may be a grid of millions
+    for (uint64_t i = 0; i < n; ++i)
+        points += lights[i].type == ZR_DIRECTIONAL || lights[i].type == ZR_POINT
+                      ? 1 : uint64_t(std::max(0, lights[i].samples[0])) * uint64_t(std::max(0, lights[i].samples[1]));
+    out.reserve(points);
     for (uint64_t i = 0; i < n; ++i) {
         const zr_light &l = lights[i];
         dvec3 intensity(l.intensity[0], l.intensity[1], l.intensity[2]);

@@ -267,13 +267,12 @@ void cull_and_clip(Frame &f) {
     std::vector<uint8_t> sides(gouraud ? f.vertices.size() : 0);
     // A share's drawn and clipped triangles fill the slots from its first on, in order:
     // the shares write without waiting for each other, and the slots left at a share's
-    // end by dropped faces, and by faces whose box holds no sample, are never touched
+    // end by dropped faces, and by faces whose box holds no sample, are not touched here
     // (about half the pages when back faces are culled; a quarter of a 1M-triangle mesh
-    // finer than the pixels). Fans of clipped triangles go after the slots; room for some
-    // is reserved.
-    const bool fresh = f.triangles.capacity() < total + total / 8 + 64;  // not lent by a workspace with room
+    // finer than the pixels), only where the transform kept normal sums. Fans of clipped
+    // triangles go after the slots; transform_objects reserved room for some.
+    const bool fresh = f.fresh_slots;
     f.kind.resize(total);
-    f.triangles.reserve(total + total / 8 + 64);
     f.triangles.resize(total);
     f.band_span.reserve(f.triangles.capacity());
     f.band_span.resize(total);

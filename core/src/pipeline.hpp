@@ -53,6 +53,8 @@ constexpr int kGuardLog2 = 30;
 constexpr double kSubpixelLimit = 1.25 * double(int64_t(1) << kGuardLog2);  // room for clipping's rounding
 static_assert(4.0 * kSubpixelLimit * kSubpixelLimit < 9.2e18 && kSubpixelLimit < 2147483647.0, "int64 edges, int32 vertices");
 constexpr uint32_t kNoTriangle = 0xffffffffu;
+// Triangle slots reserved for n triangles of the placed objects: theirs, and room for some fans.
+inline uint64_t triangle_slots(uint64_t n) { return n + n / 8 + 64; }
 // The image is drawn in bands of pixel rows.
 constexpr int kBandRows = 16, kBandRowsLog2 = 4;
 constexpr size_t kMaxBands = ZR_MAX_IMAGE_SIDE / kBandRows;
@@ -238,10 +240,11 @@ struct Band {
 struct Arrays {
     BigVector<Vertex> vertices;
     BigVector<VertexRest, 32> rest;       // per vertex, as vertices; 2 KiB off their page offset
-    BigVector<dvec3> derived_normal;      // per vertex of an object without normals: its faces' sum
+    BigVector<dvec3> derived_normal;      // per vertex of objects without normals, when the slots lack room (normal_sums)
     BigVector<VertexColor> vertex_color;  // gouraud only, per vertex
     BigVector<uint8_t> kind;              // per triangle of the placed objects: clip.cpp's decision
     BigVector<Triangle> triangles;        // each share's drawn and clipped triangles from its begin; then fans
+                                          // (before them, the transform's normal sums: normal_sums)
     BigVector<dvec3> flat_color;          // flat only, per triangle slot
     BigVector<uint32_t> band_span;        // per drawn triangle slot: its first band | last band << 16
     BigVector<uint32_t> bin;              // every band's triangles, one band after the other
@@ -274,6 +277,7 @@ struct Frame : Arrays {
     int64_t subpixel;   // 2^subpixel_bits
     int64_t step;     // subpixel / n: subpixels from one sample to the next
     int sw, sh;       // sample grid size: width*n x height*n
+    bool fresh_slots; // Frame::triangles were reserved by this render, not lent by a workspace with room
     double guard;     // |x|, |y| <= guard * w keeps window coordinates in range
 
     int band_rows;    // pixel rows per band

@@ -288,6 +288,22 @@ void transform_lanes(const Frame &f, const Placed &at, const double *p, const do
     transform_lanes_baseline(f, at, p, nrm, n, out, rest, stream);
 }
 
+// Where the faces' normal sums of the objects without normals go: into the storage reserved
+// for the drawn triangles' slots, which cull_and_clip fills only after the transform has read
+// the sums, when it has the room (a mesh has about two triangles a vertex). Those pages are
+// touched next anyway, where an array of the sums' own was a 1M-triangle mesh's 12 MB of
+// fresh pages; packed, the sums stay in cache (summed in the vertices' records instead, a
+// warm 1M-triangle frame took ~6% longer).
+dvec3 *normal_sums(Frame &f, uint64_t vertices, uint64_t triangles, bool &fresh) {
+    if (vertices * sizeof(dvec3) <= triangle_slots(triangles) * sizeof(Triangle)) {  // by the scene, not the workspace
+        fresh = f.fresh_slots;
+        return reinterpret_cast<dvec3 *>(f.triangles.data());
+    }
+    fresh = f.derived_normal.capacity() < vertices;
+    f.derived_normal.resize(vertices);
+    return f.derived_normal.data();
+}
+
 }  // namespace
 
 void transform_objects(Frame &f) {
@@ -338,13 +354,16 @@ void transform_objects(Frame &f) {
     const bool fresh = f.vertices.capacity() < vertices || f.rest.capacity() < vertices;
     f.vertices.resize(vertices);
     f.rest.resize(vertices);
+    f.fresh_slots = f.triangles.capacity() < triangle_slots(triangles);
+    f.triangles.reserve(triangle_slots(triangles));
     f.derived_normal.clear();
-    const bool fresh_normals = f.derived_normal.capacity() < vertices;
+    dvec3 *sums = nullptr;
+    bool fresh_sums = false;
     for (const Placed &at : f.placed) {
         const zr_object &o = f.scene.objects[at.object];
         if (o.normals) continue;
-        f.derived_normal.resize(vertices);
-        face_weighted_normals(f, o, f.derived_normal.data() + at.first_vertex, fresh_normals);
+        if (!sums) sums = normal_sums(f, vertices, triangles, fresh_sums);
+        face_weighted_normals(f, o, sums + at.first_vertex, fresh_sums);
     }
     // Vertices are independent: the workers share them out across objects.
     const bool stream = !fresh && f.vertices.size() * (sizeof(Vertex) + sizeof(VertexRest)) > (size_t(16) << 20);
@@ -360,7 +379,7 @@ void transform_objects(Frame &f) {
             const Placed &at = objects(i);
             const zr_object &o = f.scene.objects[at.object];
             const size_t first = i - at.first_vertex, run = std::min<size_t>(end - i, o.n_positions - first);
-            const double *nrm = o.normals ? o.normals : &f.derived_normal[at.first_vertex].x;
+            const double *nrm = o.normals ? o.normals : &sums[at.first_vertex].x;
             for (size_t k = 0; k < run; k += kVertexLanes) {
                 const int n = int(std::min<size_t>(kVertexLanes, run - k));
                 transform_lanes(f, at, o.positions + 3 * (first + k), nrm + 3 * (first + k), n, &f.vertices[i + k],

@@ -440,13 +440,35 @@ def post_medians(port: int, client, url: str, body: bytes, query: str, reps: int
     return statistics.median(times[post]), statistics.median(times[post_httpx])
 
 
+IN_PROCESS = """
+import statistics, sys, time
+import zraster
+with open(sys.argv[1], "rb") as f:
+    body = f.read()
+compression, reps = int(sys.argv[2]), int(sys.argv[3])
+serve = lambda: zraster.render_png(zraster.load(body), compression=compression)
+serve()  # unmeasured, as the POSTs' first
+times = []
+for _ in range(reps):
+    t = time.perf_counter()
+    serve()
+    times.append(time.perf_counter() - t)
+print(statistics.median(times))
+"""
+
+
 def in_process(body: bytes, query: str, reps: int) -> float:
-    """Median seconds of what the service does with body, in this process without HTTP:
-    zraster.load of the bytes, then render_png at the query's compression."""
+    """Median seconds of what the service does with body, without HTTP: zraster.load of the
+    bytes, then render_png at the query's compression, in a process that has the server's
+    zlib-ng preloaded, as `zraster serve` has."""
     compression = 0 if "compression=0" in query else zraster.image.PNG_COMPRESSION
-    serve = lambda: zraster.render_png(zraster.load(body), compression=compression)  # noqa: E731
-    serve()  # unmeasured, as the POSTs' first
-    return _median(serve, reps)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "body.json")
+        with open(path, "wb") as f:
+            f.write(body)
+        out = subprocess.run([sys.executable, "-c", IN_PROCESS, path, str(compression), str(reps)],
+                             capture_output=True, text=True, check=True, env=with_zlib_ng(os.environ))
+    return float(out.stdout.strip().splitlines()[-1])
 
 
 def measure(quick: bool, reps: int) -> dict:
@@ -613,7 +635,8 @@ def report(r: dict) -> str:
                   "own parsing of the request and the response. The core frame is the first table's (a frame timed "
                   "right after a request runs slower, as the server winds down, so alternating them would flatter "
                   "the ratio). 'In process' is what the service does with the body without HTTP: `zraster.load` of "
-                  "the same bytes, then `render_png`; POST over it is what HTTP and the server add.",
+                  "the same bytes, then `render_png`, in a process with the server's zlib-ng; POST over it is what "
+                  "HTTP and the server add.",
               "", "| scene | body | size MB | POST /render (JSON in, PNG out) ms | with httpx ms | core frame ms | ratio "
                   "| in process ms | POST / in process |",
               "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]

@@ -87,9 +87,9 @@ def knobs() -> dict[str, list[tuple[str, Point]]]:
 # Scenes that turn several knobs at once, as scenes that were not written for the sweep do:
 # a wall of cubes each its own material, lit by 5 lights, 4 samples, sRGB; 200 patches, each
 # its own mesh and material, under 2 lights.
-COMBINED = [("3,000 tiles of 1 quad, 3,000 materials, 5 point lights, 4 samples, srgb",
+COMBINED = [("3,000 tiles, own materials, 5 lights, 4 samples, srgb",
              replace(BASE, grid=(60, 50), quads=1, materials=3000, lights=5, samples=4, encoding="srgb")),
-            ("200 tiles of 8x8 quads, each its own mesh and material, 2 point lights",
+            ("200 patches of 8x8 quads, own meshes and materials, 2 lights",
              replace(BASE, grid=(20, 10), quads=8, materials=200, meshes="own", lights=2))]
 
 
@@ -312,7 +312,7 @@ def plot(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 0.28 * len(rows) + 1.2))
+    fig, ax = plt.subplots(figsize=(10, 0.28 * len(rows) + 1.2))
     y = np.arange(len(rows))[::-1]
     ratio = np.array([r["zraster"] / r["llvmpipe"] for r in rows])
     spread = np.array([[q - r["pair_low"], r["pair_high"] - q] for r, q in zip(rows, ratio)]).T

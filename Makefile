@@ -8,7 +8,7 @@ PORT ?= 8000
 PY := $(VENV)/bin/python
 SOURCES := $(shell find core service -type f -not -path '*/__pycache__/*') CMakeLists.txt pyproject.toml
 
-.PHONY: serve test deps core-test pytest sanitize fuzz fuzz-slice stress openapi bench bench-speed sweep load attack clean
+.PHONY: serve test deps core-test pytest sanitize fuzz fuzz-slice stress openapi bench bench-speed sweep cold load attack clean
 
 serve: deps
 	$(VENV)/bin/zraster serve --host $(HOST) --port $(PORT)
@@ -92,6 +92,10 @@ sweep: deps
 	scripts/install-system-deps.sh speed
 	$(PY) -m pip install -q ".[speed]"
 	$(PY) -m bench.sweep --out $(OUT)
+
+# A cold first frame from a dict, step by step: import, writing and reading the dict, first render.
+cold: deps
+	$(PY) -m bench.cold
 
 clean:
 	rm -rf build $(VENV)

@@ -978,6 +978,7 @@ void Reader::read_meshes(od::value v, const Path &p) {
         std::string_view key = take(field.unescaped_key());
         std::string name(key);
         if (named_.count(name)) fail(p, "duplicate key " + in_quotes(key));
+        scratch_.release();  // as for an object: no small value of the last mesh is alive
         named_[name] = read_mesh(field.value(), p.field(key), false);
         check_cancel();
     }

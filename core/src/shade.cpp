@@ -293,7 +293,7 @@ static_assert(kLanes % kLaneVector == 0, "whole vectors of lanes");
 constexpr int kRunBlock = 4;
 typedef double Doubles __attribute__((vector_size(kRunBlock * sizeof(double))));
 typedef int64_t Longs __attribute__((vector_size(kRunBlock * sizeof(int64_t))));
-ZR_INLINE void store_lanes(double *to, Doubles x) { std::memcpy(to, &x, sizeof x); }
+ZR_INLINE void store_lanes(double *to, const Doubles &x) { std::memcpy(to, &x, sizeof x); }
 
 // Points to light (Phong samples, Gouraud vertices, flat faces), each with its material,
 // as structure of arrays so that the lighting loops compile to vector instructions; lane i

@@ -461,8 +461,8 @@ class Reader {
     }
     od::json_type type_of(od::value &v) { return take(v.type()); }
     Number read_number(od::value &v);
-    // Small values live in `arena`: an object's in scratch_ (a few vectors each: allocating them
-    // one by one was a third of reading 10k placed tiles), those of the scene's top level on the heap.
+    // Small values live in `arena`: an object's in scratch_ (a few vectors each: allocated
+    // one by one, they cost more than reading them), those of the scene's top level on the heap.
     Small capture(od::value v, const Path &p, int depth, std::pmr::memory_resource *arena);
     void capture_into(Small &s, od::value v, const Path &p, int depth);  // s's arena holds its parts
     std::pmr::memory_resource *top() const { return std::pmr::new_delete_resource(); }
@@ -579,12 +579,12 @@ Small Reader::capture(od::value v, const Path &p, int depth, std::pmr::memory_re
     return s;
 }
 
-// Built where it is kept, not returned and moved: the moves were most of a small value's cost.
+// Built where it is kept, not returned and moved: moving it into its parent costs more than reading it.
 void Reader::capture_into(Small &s, od::value v, const Path &p, int depth) {
     switch (type_of(v)) {
         case od::json_type::array: {
             s.kind = Small::kList;
-            s.items.reserve(4);  // a vector, a matrix's row: grown from one, a list of 3 moved its items twice
+            s.items.reserve(4);  // a vector, a matrix's row: grown from one, a list of 3 moves its items twice
             for (auto item : take(v.get_array())) {
                 od::value x = take(std::move(item));
                 if (depth < kMaxDepth && s.items.size() < kMaxItems)

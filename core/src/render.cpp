@@ -104,7 +104,7 @@ bool every_chunk(int workers, size_t n, Check check) {
 }
 
 // The checks of object i, whose messages start with its path, written only for the check
-// that fails (written for each, they were most of checking 10k small objects).
+// that fails (written for every check, they cost more than the checks).
 struct ObjectChecks {
     uint64_t i;
     std::string at() const { return "objects[" + std::to_string(i) + "]"; }

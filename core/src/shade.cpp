@@ -528,7 +528,7 @@ namespace {
 // Samples k0 .. k0 + count - 1 of row r, which triangle t owns, into lanes s.n on: their
 // world positions and normals by sample_weights and shade_sample's interpolation, the same
 // operations in the same order per lane, a block of lanes at a time (one sample at a time,
-// each waited on its division: most of a large triangle's shading). The lanes of the last
+// each waits on its own division). The lanes of the last
 // block past the run are computed too, into the room after kLanes, and then overwritten.
 ZR_INLINE void gather_run(const Frame &f, uint32_t t, int64_t k0, int count, int64_t r, Lanes &s) {
     const Triangle &tri = f.triangles[t];

@@ -338,15 +338,15 @@ void transform_objects(Frame &f) {
         if (big(o) && f.alike[i] == i) test(i, shared_box_of(f.threads, o));
     }
     // The objects placing arrays an earlier one holds take its box, and the placed objects
-    // their matrices, shared out too: one by one, 20k placements of one mesh kept the
-    // transform on one core.
+    // their matrices, shared out too: one by one, they keep a scene of many placements on
+    // one core.
     const int per_object = worth_threads(f.threads, kObjectWork * f.scene.n_objects);
     parallel_for(per_object, f.scene.n_objects, 1, [&](size_t begin, size_t end) {
         for (size_t i = begin; i < end; ++i)
             if (f.scene.objects[i].n_positions > 0 && f.alike[i] != i) test(i, box[f.alike[i]]);
     });
     uint64_t vertices = 0, triangles = 0;
-    f.placed.reserve(size_t(std::count(outside.begin(), outside.end(), 0)));  // grown, 20k placements moved 8 MB
+    f.placed.reserve(size_t(std::count(outside.begin(), outside.end(), 0)));  // grown, many placements move and fault in copies
     for (uint64_t i = 0; i < f.scene.n_objects; ++i) {
         const zr_object &o = f.scene.objects[i];
         f.stats.triangles_in += o.n_triangles;
